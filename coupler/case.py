@@ -1,0 +1,777 @@
+"""Case files: TOML in SI units, validated into typed, immutable objects.
+
+One case describes a whole scene for both paths (native and external): the domain and
+its grid, the fluids, the free surface, turbulence, the six boundaries, the bed, the
+grains, the contact law, time control, coupling and outputs. Every key, its unit, its
+default and its allowed values are listed in the README ("Case file reference").
+
+Unknown keys are errors. Every error names the file, the dotted key path, the reason
+and, where the text tells it, the line, in one line::
+
+    cases/bad.toml:14: grains.classes[0].diameter: must be > 0 (got -0.05)
+
+``--set KEY=VALUE`` overrides use the same dotted key paths (``grains.classes.0.diameter``
+or ``grains.classes[0].diameter``); the value is read as a TOML value (a bare word that
+is not valid TOML is taken as a string) and validated like the file.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, model_validator
+
+from coupler.errors import CaseError
+
+__all__ = [
+    "Box",
+    "Domain",
+    "FluidProperties",
+    "Fluids",
+    "FluidSpec",
+    "Turbulence",
+    "Boundary",
+    "Boundaries",
+    "Bed",
+    "GrainClassSpec",
+    "ExplicitBody",
+    "GrainsSpec",
+    "Contact",
+    "TimeControl",
+    "Coupling",
+    "Output",
+    "Case",
+    "FACES",
+    "FLUID_FIELDS",
+    "load_case",
+    "loads_case",
+    "apply_overrides",
+    "parse_override",
+]
+
+FACES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
+FLUID_FIELDS = ("alpha_water", "velocity", "pressure", "solid_fraction", "nu_t")
+
+Float = Annotated[float, Strict()]
+Int = Annotated[int, Strict()]
+Bool = Annotated[bool, Strict()]
+Str = Annotated[str, Strict()]
+PositiveFloat = Annotated[float, Strict(), Field(gt=0)]
+NonNegativeFloat = Annotated[float, Strict(), Field(ge=0)]
+Vector3 = tuple[Float, Float, Float]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Box(_Model):
+    """An axis-aligned box ``lower`` .. ``upper`` (m)."""
+
+    lower: Vector3
+    upper: Vector3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Box:
+        for axis, (lo, hi) in enumerate(zip(self.lower, self.upper, strict=True)):
+            if not hi > lo:
+                raise ValueError(f"upper[{axis}] = {hi} must be > lower[{axis}] = {lo}")
+        return self
+
+    def contains(self, point: Sequence[float], margin: float = 0.0) -> bool:
+        """True if ``point`` lies inside the box shrunk by ``margin`` (m)."""
+        return all(lo + margin <= p <= hi - margin for p, lo, hi in zip(point, self.lower, self.upper, strict=True))
+
+
+class Domain(_Model):
+    """The flume box and its uniform grid.
+
+    ``cell_size`` may be one number (cubic cells) or three; it is stored as three.
+    The box length along each axis must be an integer number of cells (to 1e-6).
+    """
+
+    lower: Vector3 = (0.0, 0.0, 0.0)
+    upper: Vector3
+    cell_size: tuple[PositiveFloat, PositiveFloat, PositiveFloat]
+    gravity: Vector3 = (0.0, 0.0, -9.81)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _broadcast_cell_size(cls, data: Any) -> Any:
+        if (
+            isinstance(data, dict)
+            and isinstance(data.get("cell_size"), int | float)
+            and not isinstance(data.get("cell_size"), bool)
+        ):
+            data = dict(data)
+            data["cell_size"] = (data["cell_size"],) * 3
+        return data
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Domain:
+        for axis in range(3):
+            length = self.upper[axis] - self.lower[axis]
+            if not length > 0:
+                raise ValueError(f"upper[{axis}] = {self.upper[axis]} must be > lower[{axis}] = {self.lower[axis]}")
+            cells = length / self.cell_size[axis]
+            if abs(cells - round(cells)) > 1e-6 * max(1.0, cells) or round(cells) < 1:
+                raise ValueError(
+                    f"box length {length:g} m along axis {axis} is not a whole number of cells of "
+                    f"{self.cell_size[axis]:g} m ({cells:.6g} cells)"
+                )
+        return self
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Number of cells per axis."""
+        return tuple(int(round((self.upper[a] - self.lower[a]) / self.cell_size[a])) for a in range(3))  # type: ignore[return-value]
+
+    @property
+    def size(self) -> tuple[float, float, float]:
+        """Box lengths (m)."""
+        return tuple(self.upper[a] - self.lower[a] for a in range(3))  # type: ignore[return-value]
+
+    @property
+    def box(self) -> Box:
+        return Box(lower=self.lower, upper=self.upper)
+
+
+class FluidProperties(_Model):
+    """A fluid: ``density`` (kg/m3) and kinematic ``viscosity`` (m2/s)."""
+
+    density: PositiveFloat
+    viscosity: PositiveFloat
+
+    @property
+    def dynamic_viscosity(self) -> float:
+        """mu = rho nu (Pa s)."""
+        return self.density * self.viscosity
+
+
+class Fluids(_Model):
+    """Water and air (20 degC defaults)."""
+
+    water: FluidProperties = FluidProperties(density=998.2, viscosity=1.004e-6)
+    air: FluidProperties = FluidProperties(density=1.204, viscosity=1.516e-5)
+
+
+class FluidSpec(_Model):
+    """The fluid solver of a scene; absent for DEM-only scenes."""
+
+    free_surface: Bool = False
+    water_depth: NonNegativeFloat | None = None
+    water_region: Box | None = None
+    initial_velocity: Vector3 = (0.0, 0.0, 0.0)
+    driving_acceleration: Vector3 = (0.0, 0.0, 0.0)
+    pressure_solver: Literal["auto", "sor", "multigrid", "fft"] = "auto"
+    pressure_tolerance: PositiveFloat = 1e-8
+    pressure_max_iterations: Annotated[int, Strict(), Field(ge=1)] = 10000
+    sor_omega: Annotated[float, Strict(), Field(gt=0, lt=2)] | None = None
+    advection: Literal["central", "tvd"] = "tvd"
+    surface_tension: NonNegativeFloat = 0.0
+    max_velocity: PositiveFloat = 20.0
+
+    @model_validator(mode="after")
+    def _water(self) -> FluidSpec:
+        if self.free_surface and self.water_depth is None and self.water_region is None:
+            raise ValueError("a free surface needs water_depth or water_region")
+        return self
+
+
+class Turbulence(_Model):
+    """Sub-grid model: ``none`` or ``smagorinsky`` with constant C_s.
+
+    Default C_s = 0.1 (Deardorff 1970, for channel flows; Lilly's 0.17 is for
+    isotropic turbulence).
+    """
+
+    model: Literal["none", "smagorinsky"] = "none"
+    smagorinsky_constant: Annotated[float, Strict(), Field(gt=0, le=0.5)] = 0.1
+
+
+class Boundary(_Model):
+    """One face of the box.
+
+    ``type``: ``no_slip``, ``free_slip`` (walls), ``periodic`` (paired with the opposite
+    face), ``inflow`` (exactly one of ``discharge`` m3/s, ``hydrograph`` [[t_s, Q_m3s], ...],
+    ``velocity`` m/s; ``depth`` m of water at the inlet with a free surface), ``outflow``,
+    ``atmosphere`` (open top at ambient pressure).
+    """
+
+    type: Literal["no_slip", "free_slip", "periodic", "inflow", "outflow", "atmosphere"] = "no_slip"
+    discharge: PositiveFloat | None = None
+    hydrograph: tuple[tuple[NonNegativeFloat, NonNegativeFloat], ...] | None = None
+    velocity: PositiveFloat | None = None
+    depth: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _inflow(self) -> Boundary:
+        given = [k for k in ("discharge", "hydrograph", "velocity") if getattr(self, k) is not None]
+        if self.type == "inflow":
+            if len(given) != 1:
+                raise ValueError(f"inflow needs exactly one of discharge, hydrograph, velocity (got {given or 'none'})")
+            if self.hydrograph is not None:
+                times = [t for t, _ in self.hydrograph]
+                if len(times) < 2 or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+                    raise ValueError("hydrograph needs at least two [time, discharge] rows with increasing time")
+        elif given or self.depth is not None:
+            raise ValueError(f"discharge, hydrograph, velocity and depth apply to inflow only, not {self.type}")
+        return self
+
+    def discharge_at(self, t: float) -> float | None:
+        """Discharge (m3/s) at time ``t`` (s), linear in the hydrograph, held beyond its ends."""
+        if self.discharge is not None:
+            return self.discharge
+        if self.hydrograph is None:
+            return None
+        times = [row[0] for row in self.hydrograph]
+        values = [row[1] for row in self.hydrograph]
+        if t <= times[0]:
+            return values[0]
+        for (t0, q0), (t1, q1) in zip(self.hydrograph, self.hydrograph[1:], strict=False):
+            if t <= t1:
+                return q0 + (q1 - q0) * (t - t0) / (t1 - t0)
+        return values[-1]
+
+    @property
+    def is_wall(self) -> bool:
+        """Grains meet a wall plane here (inflow faces too: grains do not enter)."""
+        return self.type in ("no_slip", "free_slip", "inflow")
+
+
+class Boundaries(_Model):
+    """The six faces; each defaults to a no-slip wall."""
+
+    x_min: Boundary = Boundary()
+    x_max: Boundary = Boundary()
+    y_min: Boundary = Boundary()
+    y_max: Boundary = Boundary()
+    z_min: Boundary = Boundary()
+    z_max: Boundary = Boundary()
+
+    @model_validator(mode="after")
+    def _pairs(self) -> Boundaries:
+        for axis in "xyz":
+            lo, hi = getattr(self, f"{axis}_min"), getattr(self, f"{axis}_max")
+            if (lo.type == "periodic") != (hi.type == "periodic"):
+                raise ValueError(f"{axis}_min and {axis}_max must both be periodic or neither")
+        for face in ("z_min",):
+            if getattr(self, face).type == "atmosphere":
+                raise ValueError("z_min cannot be atmosphere (the open top is z_max)")
+        return self
+
+    def face(self, name: str) -> Boundary:
+        return getattr(self, name)
+
+    @property
+    def periodic(self) -> tuple[bool, bool, bool]:
+        return tuple(getattr(self, f"{a}_min").type == "periodic" for a in "xyz")  # type: ignore[return-value]
+
+
+class Bed(_Model):
+    """The bed: a ``flat`` wall plane at ``elevation`` or a fixed rough layer of ``grains``.
+
+    The fixed layer is immovable spheres of ``grain_diameter`` (m), ``layers`` deep,
+    ``hexagonal`` or ``random`` (seeded by ``seed``) on the plane at ``elevation``.
+    """
+
+    type: Literal["flat", "grains"] = "flat"
+    elevation: Float | None = None
+    grain_diameter: PositiveFloat | None = None
+    layers: Annotated[int, Strict(), Field(ge=1, le=10)] = 1
+    arrangement: Literal["hexagonal", "random"] = "random"
+    seed: Annotated[int, Strict(), Field(ge=0)] = 1
+
+    @model_validator(mode="after")
+    def _grains(self) -> Bed:
+        if self.type == "grains" and self.grain_diameter is None:
+            raise ValueError("a bed of type 'grains' needs grain_diameter")
+        return self
+
+
+class GrainClassSpec(_Model):
+    """One size class: equivalent-volume ``diameter`` (m), ``fraction`` and ``shape``.
+
+    ``shape``: ``thesis`` (the documented natural-gravel clump, Corey factor about 0.65),
+    ``sphere``, ``axes`` (a clump with axis ratios ``axes`` = [a, b, c], a >= b >= c) or
+    ``spheres`` (explicit rows [x, y, z, r] in m, scaled to ``diameter``).
+    """
+
+    name: Str
+    diameter: PositiveFloat
+    fraction: Annotated[float, Strict(), Field(gt=0)] = 1.0
+    shape: Literal["thesis", "sphere", "axes", "spheres"] = "thesis"
+    axes: tuple[PositiveFloat, PositiveFloat, PositiveFloat] | None = None
+    spheres: tuple[tuple[Float, Float, Float, PositiveFloat], ...] | None = None
+    density: PositiveFloat | None = None
+    shape_seed: Annotated[int, Strict(), Field(ge=0)] | None = None
+
+    @model_validator(mode="after")
+    def _shape(self) -> GrainClassSpec:
+        if self.shape == "axes":
+            if self.axes is None:
+                raise ValueError("shape 'axes' needs axes = [a, b, c]")
+            a, b, c = self.axes
+            if not a >= b >= c:
+                raise ValueError(f"axes must satisfy a >= b >= c (got {list(self.axes)})")
+        elif self.axes is not None:
+            raise ValueError(f"axes apply to shape 'axes' only, not '{self.shape}'")
+        if self.shape == "spheres":
+            if not self.spheres:
+                raise ValueError("shape 'spheres' needs spheres = [[x, y, z, r], ...]")
+        elif self.spheres is not None:
+            raise ValueError(f"spheres apply to shape 'spheres' only, not '{self.shape}'")
+        return self
+
+
+class ExplicitBody(_Model):
+    """A body placed by hand (``placement = "explicit"``)."""
+
+    class_name: Str = Field(alias="class")
+    position: Vector3
+    velocity: Vector3 = (0.0, 0.0, 0.0)
+    quaternion: tuple[Float, Float, Float, Float] = (1.0, 0.0, 0.0, 0.0)
+    omega: Vector3 = (0.0, 0.0, 0.0)
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @model_validator(mode="after")
+    def _unit(self) -> ExplicitBody:
+        norm = math.sqrt(sum(q * q for q in self.quaternion))
+        if abs(norm - 1.0) > 1e-6:
+            raise ValueError(f"quaternion must be unit (|q| = {norm:.9g})")
+        return self
+
+
+class GrainsSpec(_Model):
+    """The moving grains."""
+
+    density: PositiveFloat = 2650.0
+    count: Annotated[int, Strict(), Field(ge=1)] | None = None
+    packing_height: PositiveFloat | None = None
+    fraction_basis: Literal["mass", "number"] = "mass"
+    seed: Annotated[int, Strict(), Field(ge=0)] = 1
+    placement: Literal["random", "lattice", "explicit"] = "random"
+    region: Box | None = None
+    initial_velocity: Vector3 = (0.0, 0.0, 0.0)
+    random_orientation: Bool = True
+    classes: tuple[GrainClassSpec, ...]
+    bodies: tuple[ExplicitBody, ...] = ()
+
+    @model_validator(mode="after")
+    def _count(self) -> GrainsSpec:
+        if not self.classes:
+            raise ValueError("at least one grain class is needed")
+        names = [c.name for c in self.classes]
+        if len(set(names)) != len(names):
+            raise ValueError(f"class names must be unique (got {names})")
+        if self.placement == "explicit":
+            if not self.bodies:
+                raise ValueError("placement 'explicit' needs [[grains.bodies]]")
+            if self.count is not None or self.packing_height is not None:
+                raise ValueError("placement 'explicit' takes no count or packing_height")
+            for body in self.bodies:
+                if body.class_name not in names:
+                    raise ValueError(f"body class '{body.class_name}' is not one of {names}")
+        else:
+            if self.bodies:
+                raise ValueError(f"[[grains.bodies]] needs placement = 'explicit' (got '{self.placement}')")
+            if (self.count is None) == (self.packing_height is None):
+                raise ValueError("give exactly one of count or packing_height")
+        return self
+
+
+class Contact(_Model):
+    """DEM contact law (thesis Voigt model = ``hooke``; ``hertz`` = Hertz-Mindlin).
+
+    ``tangential_stiffness`` defaults to kn 2(1-nu)/(2-nu) (Mindlin's ratio of the
+    tangential to the normal stiffness).
+    """
+
+    model: Literal["hooke", "hertz"] = "hooke"
+    normal_stiffness: PositiveFloat = 1.0e6
+    tangential_stiffness: PositiveFloat | None = None
+    youngs_modulus: PositiveFloat = 5.0e7
+    poisson_ratio: Annotated[float, Strict(), Field(ge=0, lt=0.5)] = 0.25
+    restitution: Annotated[float, Strict(), Field(gt=0, le=1)] = 0.5
+    friction: NonNegativeFloat = 0.5
+    wall_friction: NonNegativeFloat | None = None
+
+    @property
+    def kt(self) -> float:
+        """Tangential stiffness (N/m) of the linear model."""
+        if self.tangential_stiffness is not None:
+            return self.tangential_stiffness
+        nu = self.poisson_ratio
+        return self.normal_stiffness * 2.0 * (1.0 - nu) / (2.0 - nu)
+
+    @property
+    def damping_ratio(self) -> float:
+        """zeta = -ln e / sqrt(pi^2 + ln^2 e)."""
+        log_e = math.log(self.restitution)
+        return -log_e / math.sqrt(math.pi**2 + log_e**2)
+
+    @property
+    def mu_wall(self) -> float:
+        return self.friction if self.wall_friction is None else self.wall_friction
+
+
+class TimeControl(_Model):
+    """Time control. ``end`` (s); fluid step ``dt`` fixed or adaptive at ``cfl``;
+    DEM step ``dem_dt`` or ``dem_dt_fraction`` of the contact duration t_c (<= 1/20)."""
+
+    end: PositiveFloat
+    dt: PositiveFloat | None = None
+    cfl: Annotated[float, Strict(), Field(gt=0, le=1.0)] = 0.5
+    max_dt: PositiveFloat | None = None
+    dem_dt: PositiveFloat | None = None
+    dem_dt_fraction: Annotated[float, Strict(), Field(gt=0, le=0.05)] = 0.05
+    dem_substeps: Annotated[int, Strict(), Field(ge=1)] | None = None
+
+
+class Coupling(_Model):
+    """Backend and exchange: ``native`` or ``external`` (OpenFOAM + LIGGGHTS)."""
+
+    backend: Literal["native", "external"] = "native"
+    interval: Annotated[int, Strict(), Field(ge=1)] = 1
+    transport: Literal["socket", "file"] = "socket"
+    ranks: Annotated[int, Strict(), Field(ge=1)] = 1
+
+
+class Output(_Model):
+    """Outputs: frames every ``interval`` s of simulated time (None: 100 frames per run)."""
+
+    interval: PositiveFloat | None = None
+    fields: tuple[Literal["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"], ...] = (
+        "alpha_water",
+        "velocity",
+        "pressure",
+        "solid_fraction",
+    )
+    vtk: Bool = True
+    contacts: Bool = True
+
+
+class Case(_Model):
+    """A whole scene. Build with :func:`load_case` or :func:`loads_case`."""
+
+    name: Str
+    description: Str = ""
+    domain: Domain
+    fluids: Fluids = Fluids()
+    fluid: FluidSpec | None = None
+    turbulence: Turbulence = Turbulence()
+    boundaries: Boundaries = Boundaries()
+    bed: Bed | None = None
+    grains: GrainsSpec | None = None
+    contact: Contact = Contact()
+    time: TimeControl
+    coupling: Coupling = Coupling()
+    output: Output = Output()
+    source_text: str = Field(default="", exclude=True)
+    source_path: str = Field(default="<string>", exclude=True)
+
+    @model_validator(mode="after")
+    def _scene(self) -> Case:
+        if self.fluid is None and self.grains is None:
+            raise ValueError("a case needs [fluid], [grains] or both")
+        if self.fluid is not None and self.fluid.free_surface:
+            if self.boundaries.z_max.type not in ("atmosphere", "no_slip", "free_slip"):
+                raise ValueError("boundaries.z_max must be atmosphere or a wall with a free surface")
+            for face in FACES:
+                b = self.boundaries.face(face)
+                if b.type == "inflow" and b.depth is None:
+                    raise ValueError(f"boundaries.{face}: an inflow with a free surface needs depth")
+        if self.fluid is not None and self.fluid.water_depth is not None:
+            height = self.domain.size[2]
+            if self.fluid.water_depth > height:
+                raise ValueError(f"fluid.water_depth {self.fluid.water_depth} m exceeds the domain height {height} m")
+        if self.output.interval is not None and self.output.interval > self.time.end:
+            raise ValueError(f"output.interval {self.output.interval} s exceeds time.end {self.time.end} s")
+        return self
+
+    @property
+    def output_interval(self) -> float:
+        """Output interval (s): the given one or end/100."""
+        return self.output.interval if self.output.interval is not None else self.time.end / 100.0
+
+    @property
+    def has_fluid(self) -> bool:
+        return self.fluid is not None
+
+    @property
+    def has_grains(self) -> bool:
+        return self.grains is not None
+
+    def with_overrides(self, overrides: Iterable[str]) -> Case:
+        """A new case with ``KEY=VALUE`` overrides applied to the source text's data."""
+        return loads_case(self.source_text, source=self.source_path, overrides=overrides)
+
+
+# --------------------------------------------------------------------------- loading
+
+_KEY_RE = re.compile(r"^\s*([A-Za-z0-9_\-\.\"' ]+?)\s*=")
+_TABLE_RE = re.compile(r"^\s*\[\s*([A-Za-z0-9_\-\.\"' ]+?)\s*\]")
+_ARRAY_TABLE_RE = re.compile(r"^\s*\[\[\s*([A-Za-z0-9_\-\.\"' ]+?)\s*\]\]")
+
+
+def _split_key(key: str) -> list[str]:
+    return [part.strip().strip("\"'") for part in key.split(".")]
+
+
+def _line_index(text: str) -> dict[tuple, int]:
+    """Map key paths (with array-of-table indices) to 1-based line numbers."""
+    index: dict[tuple, int] = {}
+    counters: dict[tuple, int] = {}
+    table: tuple = ()
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.split("#", 1)[0]
+        if m := _ARRAY_TABLE_RE.match(stripped):
+            base = tuple(_split_key(m.group(1)))
+            n = counters.get(base, -1) + 1
+            counters[base] = n
+            table = (*base, n)
+            index.setdefault(table, lineno)
+            index.setdefault(base, lineno)
+        elif m := _TABLE_RE.match(stripped):
+            table = tuple(_split_key(m.group(1)))
+            index.setdefault(table, lineno)
+        elif m := _KEY_RE.match(stripped):
+            index.setdefault((*table, *_split_key(m.group(1))), lineno)
+    return index
+
+
+def _find_line(text: str, loc: Sequence[Any]) -> int | None:
+    index = _line_index(text)
+    loc = tuple(loc)
+    for n in range(len(loc), 0, -1):
+        if loc[:n] in index:
+            return index[loc[:n]]
+    return None
+
+
+def _format_loc(loc: Sequence[Any]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+_TYPE_WORDS = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "bool_type": "true or false",
+    "string_type": "a string",
+}
+
+
+def _reason(error: dict[str, Any], allowed: Sequence[str] | None) -> str:
+    kind = error["type"]
+    got = error.get("input")
+    if kind == "extra_forbidden":
+        tail = f" (allowed here: {', '.join(allowed)})" if allowed else ""
+        return f"unknown key{tail}"
+    if kind == "missing":
+        return "required key is missing"
+    if kind in _TYPE_WORDS:
+        return f"must be {_TYPE_WORDS[kind]} (got {got!r})"
+    if kind == "greater_than":
+        return f"must be > {error['ctx']['gt']} (got {got!r})"
+    if kind == "greater_than_equal":
+        return f"must be >= {error['ctx']['ge']} (got {got!r})"
+    if kind == "less_than":
+        return f"must be < {error['ctx']['lt']} (got {got!r})"
+    if kind == "less_than_equal":
+        return f"must be <= {error['ctx']['le']} (got {got!r})"
+    if kind == "literal_error":
+        return f"must be one of {error['ctx']['expected']} (got {got!r})"
+    if kind in ("tuple_type", "list_type"):
+        return f"must be a list (got {got!r})"
+    if kind == "too_short" or kind == "too_long":
+        return f"wrong number of items: {error['msg'].lower()}"
+    if kind == "model_type" or kind == "dict_type":
+        return f"must be a table (got {got!r})"
+    message = str(error["msg"])
+    return message.removeprefix("Value error, ")
+
+
+def _model_at(loc: Sequence[Any]) -> type[BaseModel] | None:
+    """The pydantic model class that owns the last key of ``loc``."""
+    model: Any = Case
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+            return None
+        field = model.model_fields.get(part)
+        if field is None:
+            return None
+        model = _inner_model(field.annotation)
+    return model if isinstance(model, type) and issubclass(model, BaseModel) else None
+
+
+def _inner_model(annotation: Any) -> Any:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()) or ():
+        found = _inner_model(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def _case_error(source: str, text: str, error: dict[str, Any]) -> CaseError:
+    loc = [p for p in error["loc"] if p not in ("function-after",)]
+    line = _find_line(text, loc) if text else None
+    allowed = None
+    if error["type"] == "extra_forbidden":
+        owner = _model_at(loc)
+        if owner is not None:
+            allowed = [
+                f.alias or name for name, f in owner.model_fields.items() if name not in ("source_text", "source_path")
+            ]
+    where = f"{source}:{line}" if line else source
+    return CaseError(f"{where}: {_format_loc(loc)}: {_reason(error, allowed)}")
+
+
+def parse_override(item: str) -> tuple[list[str | int], Any]:
+    """Split ``KEY=VALUE`` into a key path and a TOML-typed value."""
+    if "=" not in item:
+        raise CaseError(f"--set {item}: expected KEY=VALUE")
+    key, raw = item.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise CaseError(f"--set {item}: empty key")
+    path: list[str | int] = []
+    for part in re.split(r"\.", re.sub(r"\[(\d+)\]", r".\1", key)):
+        if not part:
+            raise CaseError(f"--set {item}: malformed key path '{key}'")
+        path.append(int(part) if part.isdigit() else part)
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Apply ``KEY=VALUE`` overrides to parsed TOML data (returns a new structure)."""
+    import copy
+
+    data = copy.deepcopy(data)
+    for item in overrides:
+        path, value = parse_override(item)
+        node: Any = data
+        for depth, part in enumerate(path[:-1]):
+            nxt = path[depth + 1]
+            if isinstance(part, int):
+                if not isinstance(node, list) or part >= len(node):
+                    raise CaseError(f"--set {item}: {_format_loc(path[: depth + 1])}: no such list item")
+                node = node[part]
+                continue
+            if not isinstance(node, dict):
+                raise CaseError(f"--set {item}: {_format_loc(path[:depth])}: is not a table")
+            if part not in node:
+                node[part] = [] if isinstance(nxt, int) else {}
+            node = node[part]
+        last = path[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or last >= len(node):
+                raise CaseError(f"--set {item}: {_format_loc(path)}: no such list item")
+            node[last] = value
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise CaseError(f"--set {item}: {_format_loc(path[:-1])}: is not a table")
+    return data
+
+
+def loads_case(text: str, source: str = "<string>", overrides: Iterable[str] = ()) -> Case:
+    """Validate a case from TOML text.
+
+    Parameters
+    ----------
+    text : str
+        The TOML text.
+    source : str
+        File name used in error messages.
+    overrides : iterable of str
+        ``KEY=VALUE`` items applied after parsing (dotted key paths).
+
+    Raises
+    ------
+    CaseError
+        One line: ``source[:line]: key.path: reason``.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{source}: TOML syntax: {exc}") from None
+    overrides = list(overrides)
+    if overrides:
+        data = apply_overrides(data, overrides)
+    try:
+        case = Case.model_validate(data)
+    except ValidationError as exc:
+        errors = exc.errors()
+        # Report the first error; its key path and reason are what the user must fix.
+        raise _case_error(source, text, errors[0]) from None
+    resolved = text if not overrides else _dump_toml(data)
+    return case.model_copy(update={"source_text": resolved, "source_path": source})
+
+
+def load_case(path: str | Path, overrides: Iterable[str] = ()) -> Case:
+    """Load and validate a case file (see :func:`loads_case`)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"{path}: no such case file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"{path}: cannot read: {exc}") from None
+    return loads_case(text, source=str(path), overrides=overrides)
+
+
+# --------------------------------------------------------------------------- TOML writing
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+def _dump_toml(data: dict[str, Any], prefix: str = "") -> str:
+    """Write parsed TOML data back (tables, arrays of tables, inline values)."""
+    lines: list[str] = []
+    tables: list[tuple[str, Any]] = []
+    for key, value in data.items():
+        if isinstance(value, dict) or isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            tables.append((key, value))
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    out = "\n".join(lines)
+    for key, value in tables:
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out += f"\n\n[{name}]\n" + _dump_toml(value, prefix=f"{name}.")
+        else:
+            for item in value:
+                out += f"\n\n[[{name}]]\n" + _dump_toml(item, prefix=f"{name}.")
+    return out.strip() + "\n"

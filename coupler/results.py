@@ -1,0 +1,471 @@
+"""The results contract: ``RUN_DIR/results.h5`` and the VTK series, for every backend.
+
+Layout (documented in the README, checked by the tests)::
+
+    /time                      (T,)        s, strictly increasing frame times
+    /bodies/diameter           (N,)        m, equivalent-volume diameter
+    /bodies/class              (N,)        int, index into attribute class_names
+    /bodies/mass               (N,)        kg
+    /bodies/position           (T, N, 3)   m, centre of mass, unwrapped along periodic axes
+    /bodies/quaternion         (T, N, 4)   scalar first, body-to-world
+    /bodies/velocity           (T, N, 3)   m/s
+    /bodies/omega              (T, N, 3)   rad/s, world frame
+    /bodies/fluid_force        (T, N, 3)   N
+    /bodies/fluid_torque       (T, N, 3)   N m, about the centre of mass
+    /bodies/contact_force      (T, N, 3)   N, sum over the body's contacts
+    /bodies/exit_time          (N,)        s, NaN while inside; a body that left keeps its last state
+    /contacts/frame_offset     (T + 1,)    contacts of frame t are rows offset[t]:offset[t+1]
+    /contacts/body_pair        (M, 2)      int, body ids (-1: a wall or a fixed bed sphere)
+    /contacts/force            (M, 3)      N, force on the first body of the pair
+    /contacts/point            (M, 3)      m, contact point
+    /fluid/time                (F,)        s, snapshot times
+    /fluid/x, /fluid/y, /fluid/z           m, cell-centre coordinates
+    /fluid/<field>             (F, nx, ny, nz[, 3]) cell-centred snapshots
+    attributes: backend, case_toml, coupler_version, created
+
+Crash safety: the file is opened in HDF5's single-writer/multiple-reader (SWMR) mode
+and flushed after every frame, so a run killed at any moment leaves a file that opens
+and holds every frame flushed before. Every dataset is created before SWMR starts, which
+is why the writer is told up front which groups a run has.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "BodiesMeta",
+    "FluidMeta",
+    "ResultsWriter",
+    "ResultsReader",
+    "write_spheres_vtp",
+    "write_rectilinear_vtr",
+    "PvdSeries",
+    "BODY_SERIES",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Per-frame body datasets and their last dimension.
+BODY_SERIES = {
+    "position": 3,
+    "quaternion": 4,
+    "velocity": 3,
+    "omega": 3,
+    "fluid_force": 3,
+    "fluid_torque": 3,
+    "contact_force": 3,
+}
+VECTOR_FIELDS = ("velocity", "vorticity")
+
+
+@dataclass(frozen=True)
+class BodiesMeta:
+    """Constant per-body data of a run."""
+
+    diameter: FloatArray
+    class_index: npt.NDArray[np.int64]
+    class_names: Sequence[str] = ()
+    mass: FloatArray | None = None
+
+
+@dataclass(frozen=True)
+class FluidMeta:
+    """Cell-centre coordinates (m) and the names of the snapshot fields."""
+
+    x: FloatArray
+    y: FloatArray
+    z: FloatArray
+    fields: Sequence[str] = field(default_factory=lambda: ("alpha_water", "velocity", "pressure"))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (len(self.x), len(self.y), len(self.z))
+
+
+def _version() -> str:
+    from coupler import __version__
+
+    return __version__
+
+
+class ResultsWriter:
+    """Append frames to ``results.h5`` crash-safely (SWMR, flushed per frame).
+
+    Parameters
+    ----------
+    path : path
+        The file; it must not exist (run folders are never overwritten silently).
+    backend : str
+        ``native`` or ``external`` (or a finer name such as ``external:liggghts``).
+    case_toml : str
+        The full resolved case text.
+    bodies : BodiesMeta or None
+        Bodies of the run (None: a fluid-only run).
+    fluid : FluidMeta or None
+        Fluid snapshot layout (None: no fluid snapshots).
+    contacts : bool
+        Whether contact pairs are stored per frame.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        backend: str,
+        case_toml: str,
+        bodies: BodiesMeta | None = None,
+        fluid: FluidMeta | None = None,
+        contacts: bool = False,
+        attrs: Mapping[str, object] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f"{self.path} exists; results are never overwritten")
+        self._file = h5py.File(self.path, "w", libver="latest")
+        f = self._file
+        f.attrs["backend"] = backend
+        f.attrs["case_toml"] = case_toml
+        f.attrs["coupler_version"] = _version()
+        f.attrs["created"] = _dt.datetime.now(_dt.UTC).isoformat()
+        for key, value in (attrs or {}).items():
+            f.attrs[key] = value
+        f.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(256,))
+        self.n_bodies = 0
+        self._bodies = bodies
+        if bodies is not None:
+            n = len(bodies.diameter)
+            self.n_bodies = n
+            g = f.create_group("bodies")
+            g.create_dataset("diameter", data=np.asarray(bodies.diameter, dtype="f8"))
+            g.create_dataset("class", data=np.asarray(bodies.class_index, dtype="i8"))
+            if bodies.mass is not None:
+                g.create_dataset("mass", data=np.asarray(bodies.mass, dtype="f8"))
+            g.attrs["class_names"] = list(bodies.class_names)
+            g.create_dataset("exit_time", data=np.full(n, np.nan))
+            frames_per_chunk = max(1, min(64, 2**20 // max(1, n * 32)))
+            for name, width in BODY_SERIES.items():
+                g.create_dataset(
+                    name,
+                    shape=(0, n, width),
+                    maxshape=(None, n, width),
+                    dtype="f8",
+                    chunks=(frames_per_chunk, max(n, 1), width),
+                )
+        self._contacts = contacts
+        if contacts:
+            g = f.create_group("contacts")
+            g.create_dataset("frame_offset", data=np.zeros(1, dtype="i8"), maxshape=(None,), chunks=(256,))
+            g.create_dataset("body_pair", shape=(0, 2), maxshape=(None, 2), dtype="i8", chunks=(4096, 2))
+            g.create_dataset("force", shape=(0, 3), maxshape=(None, 3), dtype="f8", chunks=(4096, 3))
+            g.create_dataset("point", shape=(0, 3), maxshape=(None, 3), dtype="f8", chunks=(4096, 3))
+        self._fluid = fluid
+        if fluid is not None:
+            g = f.create_group("fluid")
+            g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(64,))
+            for axis in "xyz":
+                g.create_dataset(axis, data=np.asarray(getattr(fluid, axis), dtype="f8"))
+            shape = fluid.shape
+            for name in fluid.fields:
+                extra = (3,) if name in VECTOR_FIELDS else ()
+                g.create_dataset(
+                    name,
+                    shape=(0, *shape, *extra),
+                    maxshape=(None, *shape, *extra),
+                    dtype="f4" if name != "pressure" else "f8",
+                    chunks=(1, *shape, *extra),
+                    compression="gzip",
+                    compression_opts=1,
+                )
+        f.swmr_mode = True
+        f.flush()
+        self.frames = 0
+        self.fluid_frames = 0
+
+    # -- frames ------------------------------------------------------------------------
+    def write_frame(
+        self,
+        time: float,
+        *,
+        contacts: tuple[npt.ArrayLike, npt.ArrayLike, npt.ArrayLike] | None = None,
+        **series: npt.ArrayLike,
+    ) -> None:
+        """Append one frame: the time and the body series (missing series are written as zeros,
+        except ``quaternion`` which defaults to the identity).
+
+        ``contacts`` = (body_pair (M, 2), force (M, 3), point (M, 3)) when the writer stores contacts.
+        """
+        f = self._file
+        unknown = set(series) - set(BODY_SERIES)
+        if unknown:
+            raise KeyError(f"unknown body series {sorted(unknown)} (valid: {sorted(BODY_SERIES)})")
+        t = f["time"]
+        if t.shape[0] and not time > t[t.shape[0] - 1]:
+            raise ValueError(f"frame time {time} is not after the last frame {t[t.shape[0] - 1]}")
+        k = t.shape[0]
+        if self._bodies is not None:
+            g = f["bodies"]
+            for name, width in BODY_SERIES.items():
+                value = series.get(name)
+                if value is None:
+                    value = np.zeros((self.n_bodies, width))
+                    if name == "quaternion":
+                        value[:, 0] = 1.0
+                value = np.asarray(value, dtype="f8")
+                if value.shape != (self.n_bodies, width):
+                    raise ValueError(f"/bodies/{name}: shape {value.shape}, want ({self.n_bodies}, {width})")
+                ds = g[name]
+                ds.resize(k + 1, axis=0)
+                ds[k] = value
+        elif series:
+            raise ValueError("this run has no bodies")
+        if self._contacts:
+            g = f["contacts"]
+            pair, force, point = (np.zeros((0, w)) for w in (2, 3, 3)) if contacts is None else contacts
+            pair = np.asarray(pair, dtype="i8").reshape(-1, 2)
+            force = np.asarray(force, dtype="f8").reshape(-1, 3)
+            point = np.asarray(point, dtype="f8").reshape(-1, 3)
+            if not (len(pair) == len(force) == len(point)):
+                raise ValueError("contacts: body_pair, force and point need the same number of rows")
+            offsets = g["frame_offset"]
+            start = int(offsets[offsets.shape[0] - 1])
+            for name, value in (("body_pair", pair), ("force", force), ("point", point)):
+                ds = g[name]
+                ds.resize(start + len(value), axis=0)
+                ds[start:] = value
+            offsets.resize(offsets.shape[0] + 1, axis=0)
+            offsets[offsets.shape[0] - 1] = start + len(pair)
+        # The time is written last: a frame counts once its time is there.
+        t.resize(k + 1, axis=0)
+        t[k] = time
+        f.flush()
+        self.frames = k + 1
+
+    def write_fluid(self, time: float, fields: Mapping[str, npt.ArrayLike]) -> None:
+        """Append one fluid snapshot (cell-centred arrays, vectors with a last axis of 3)."""
+        if self._fluid is None:
+            raise ValueError("this run stores no fluid snapshots")
+        g = self._file["fluid"]
+        k = g["time"].shape[0]
+        for name in self._fluid.fields:
+            if name not in fields:
+                raise KeyError(f"fluid snapshot lacks field '{name}'")
+            ds = g[name]
+            value = np.asarray(fields[name])
+            if value.shape != ds.shape[1:]:
+                raise ValueError(f"/fluid/{name}: shape {value.shape}, want {ds.shape[1:]}")
+            ds.resize(k + 1, axis=0)
+            ds[k] = value
+        g["time"].resize(k + 1, axis=0)
+        g["time"][k] = time
+        self._file.flush()
+        self.fluid_frames = k + 1
+
+    def mark_exit(self, bodies: npt.ArrayLike, time: float) -> None:
+        """Record that ``bodies`` left the domain at ``time`` (first exit only)."""
+        ds = self._file["bodies/exit_time"]
+        current = ds[...]
+        for b in np.atleast_1d(np.asarray(bodies, dtype=np.int64)):
+            if np.isnan(current[b]):
+                current[b] = time
+        ds[...] = current
+        self._file.flush()
+
+    def close(self) -> None:
+        if self._file.id.valid:
+            self._file.flush()
+            self._file.close()
+
+    def __enter__(self) -> ResultsWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class ResultsReader:
+    """Read ``results.h5`` (also while a run writes it: SWMR read)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._file = h5py.File(self.path, "r", libver="latest", swmr=True)
+
+    @property
+    def attrs(self) -> dict[str, object]:
+        return dict(self._file.attrs)
+
+    @property
+    def time(self) -> FloatArray:
+        return self._file["time"][...]
+
+    @property
+    def n_frames(self) -> int:
+        return int(self._file["time"].shape[0])
+
+    @property
+    def has_bodies(self) -> bool:
+        return "bodies" in self._file
+
+    @property
+    def has_fluid(self) -> bool:
+        return "fluid" in self._file
+
+    def bodies(self, name: str) -> npt.NDArray:
+        """A body dataset, cut to the frames whose time was written."""
+        ds = self._file["bodies"][name]
+        if name in BODY_SERIES:
+            return ds[: self.n_frames]
+        return ds[...]
+
+    @property
+    def class_names(self) -> list[str]:
+        return [str(s) for s in self._file["bodies"].attrs.get("class_names", [])]
+
+    def contacts(self, frame: int) -> tuple[npt.NDArray, FloatArray, FloatArray]:
+        """(body_pair, force, point) of one frame."""
+        g = self._file["contacts"]
+        offsets = g["frame_offset"]
+        a, b = int(offsets[frame]), int(offsets[frame + 1])
+        return g["body_pair"][a:b], g["force"][a:b], g["point"][a:b]
+
+    def fluid(self, name: str, snapshot: int | slice = slice(None)) -> npt.NDArray:
+        g = self._file["fluid"]
+        n = g["time"].shape[0]
+        return g[name][:n][snapshot]
+
+    @property
+    def fluid_time(self) -> FloatArray:
+        return self._file["fluid/time"][...]
+
+    @property
+    def fluid_coordinates(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        g = self._file["fluid"]
+        return g["x"][...], g["y"][...], g["z"][...]
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> ResultsReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------- VTK
+
+_VTK_TYPES = {
+    np.dtype("float32"): "Float32",
+    np.dtype("float64"): "Float64",
+    np.dtype("int32"): "Int32",
+    np.dtype("int64"): "Int64",
+    np.dtype("uint8"): "UInt8",
+}
+
+
+def _data_array(name: str, values: npt.ArrayLike, components: int | None = None) -> str:
+    arr = np.ascontiguousarray(values)
+    if arr.dtype not in _VTK_TYPES:
+        arr = arr.astype(np.float64)
+    if components is None:
+        components = 1 if arr.ndim == 1 else int(np.prod(arr.shape[1:]))
+    raw = arr.tobytes(order="C")
+    payload = base64.b64encode(np.uint64(len(raw)).tobytes() + raw).decode("ascii")
+    return (
+        f'<DataArray type="{_VTK_TYPES[arr.dtype]}" Name="{name}" NumberOfComponents="{components}" '
+        f'format="binary">{payload}</DataArray>'
+    )
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="ascii")
+    os.replace(tmp, path)
+
+
+def write_spheres_vtp(
+    path: str | Path,
+    centres: npt.ArrayLike,
+    radii: npt.ArrayLike,
+    point_data: Mapping[str, npt.ArrayLike] | None = None,
+) -> Path:
+    """Spheres as VTK PolyData points with a ``radius`` array (ParaView: Glyph, Sphere, scale by radius)."""
+    path = Path(path)
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    n = len(c)
+    arrays = [_data_array("radius", np.asarray(radii, dtype=np.float64))]
+    for name, value in (point_data or {}).items():
+        arrays.append(_data_array(name, np.asarray(value).reshape(n, -1).squeeze()))
+    connectivity = np.arange(n, dtype=np.int64)
+    offsets = np.arange(1, n + 1, dtype=np.int64)
+    text = (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
+        f'<PolyData><Piece NumberOfPoints="{n}" NumberOfVerts="{n}">\n'
+        f'<PointData Scalars="radius">{"".join(arrays)}</PointData>\n'
+        f"<Points>{_data_array('Points', c, 3)}</Points>\n"
+        f"<Verts>{_data_array('connectivity', connectivity)}{_data_array('offsets', offsets)}</Verts>\n"
+        "</Piece></PolyData></VTKFile>\n"
+    )
+    _atomic_write(path, text)
+    return path
+
+
+def write_rectilinear_vtr(
+    path: str | Path,
+    x_nodes: npt.ArrayLike,
+    y_nodes: npt.ArrayLike,
+    z_nodes: npt.ArrayLike,
+    cell_data: Mapping[str, npt.ArrayLike],
+) -> Path:
+    """A rectilinear grid with cell data (arrays shaped (nx, ny, nz) or (nx, ny, nz, 3))."""
+    path = Path(path)
+    xs, ys, zs = (np.asarray(a, dtype=np.float64) for a in (x_nodes, y_nodes, z_nodes))
+    nx, ny, nz = len(xs) - 1, len(ys) - 1, len(zs) - 1
+    arrays = []
+    for name, value in cell_data.items():
+        arr = np.asarray(value)
+        if arr.shape[:3] != (nx, ny, nz):
+            raise ValueError(f"cell field {name}: shape {arr.shape}, want ({nx}, {ny}, {nz}[, 3])")
+        comps = 1 if arr.ndim == 3 else arr.shape[3]
+        # VTK orders cells with x fastest.
+        flat = np.ascontiguousarray(np.transpose(arr, (2, 1, 0, *range(3, arr.ndim)))).reshape(-1, comps)
+        arrays.append(_data_array(name, flat.squeeze() if comps == 1 else flat, comps))
+    extent = f"0 {nx} 0 {ny} 0 {nz}"
+    text = (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="RectilinearGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
+        f'<RectilinearGrid WholeExtent="{extent}"><Piece Extent="{extent}">\n'
+        f"<CellData>{''.join(arrays)}</CellData>\n"
+        f"<Coordinates>{_data_array('x', xs)}{_data_array('y', ys)}{_data_array('z', zs)}</Coordinates>\n"
+        "</Piece></RectilinearGrid></VTKFile>\n"
+    )
+    _atomic_write(path, text)
+    return path
+
+
+class PvdSeries:
+    """A ParaView .pvd index of a time series of VTK files, rewritten atomically on each add."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.entries: list[tuple[float, str, int]] = []
+
+    def add(self, time: float, file: str | Path, part: int = 0) -> None:
+        rel = os.path.relpath(Path(file), self.path.parent)
+        self.entries.append((float(time), rel, part))
+        body = "".join(f'<DataSet timestep="{t:.9g}" part="{p}" file="{name}"/>\n' for t, name, p in self.entries)
+        _atomic_write(
+            self.path,
+            '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+            f"<Collection>\n{body}</Collection>\n</VTKFile>\n",
+        )
