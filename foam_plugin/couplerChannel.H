@@ -1,0 +1,104 @@
+/*---------------------------------------------------------------------------*\
+    coupler: moving-bed flume -- OpenFOAM plugin
+
+Class
+    Foam::couplerChannel
+
+Description
+    One rank's connection to the Python orchestrator (coupler.foam.exchange).
+
+    Transports: a Unix socket (transport unix; address <path>), TCP on
+    127.0.0.1 only (transport tcp; port <n>), or files in a folder
+    (transport file; address <dir>) with a write-then-rename handshake and
+    short polling.
+
+    A message is a 16-byte header -- uint32 magic 0x52504C43 ("CLPR" little
+    endian), uint32 type, uint64 payload bytes -- then the payload:
+    uint64 meta bytes, the meta text ("key value" words), then raw
+    little-endian arrays.  Every wait is bounded by the timeout: a dead or
+    silent peer ends OpenFOAM with a FatalError naming the cause.
+
+\*---------------------------------------------------------------------------*/
+
+#ifndef couplerChannel_H
+#define couplerChannel_H
+
+#include <string>
+#include <vector>
+#include <cstdint>
+
+namespace Foam
+{
+
+class couplerChannel
+{
+public:
+
+    enum messageType : uint32_t
+    {
+        HELLO = 1,
+        STATE = 2,
+        END = 3,
+        SOLID = 10,
+        STOP = 11
+    };
+
+    struct message
+    {
+        uint32_t type = 0;
+        std::string meta;
+        std::vector<char> data;
+    };
+
+private:
+
+    std::string transport_;
+    std::string address_;
+    int port_;
+    int rank_;
+    double timeout_;
+    long peerPid_;
+    int fd_;
+    uint64_t sendSeq_;
+    uint64_t recvSeq_;
+
+    void fail(const std::string& what) const;
+    void sendAll(const char* buf, size_t n);
+    void recvAll(char* buf, size_t n);
+    bool peerAlive() const;
+    std::string fileName(const char* direction, uint64_t seq) const;
+
+public:
+
+    couplerChannel
+    (
+        const std::string& transport,
+        const std::string& address,
+        int port,
+        int rank,
+        double timeout,
+        long peerPid
+    );
+
+    ~couplerChannel();
+
+    //- Connect (sockets: retry until the timeout; files: check the folder)
+    void open();
+
+    //- Send one message: meta text and the concatenated arrays
+    void send
+    (
+        uint32_t type,
+        const std::string& meta,
+        const std::vector<std::pair<const char*, size_t>>& parts
+    );
+
+    //- Receive one message (blocks at most the timeout)
+    message receive();
+
+    void close();
+};
+
+} // End namespace Foam
+
+#endif

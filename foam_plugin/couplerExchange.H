@@ -1,0 +1,99 @@
+/*---------------------------------------------------------------------------*\
+    coupler: moving-bed flume -- OpenFOAM plugin
+
+Class
+    Foam::functionObjects::couplerExchange
+
+Description
+    Per-time-step exchange with the Python orchestrator
+    (coupler.foam.exchange).
+
+    At start: connect, send HELLO (cell centres [m], cell volumes [m3] and the
+    global cell index of each local cell -- cellProcAddressing in parallel,
+    one connection per rank), then block for the solid of the first step.
+    Every time step: send STATE (time, deltaT, the listed fields: by default
+    p, U, rho and forceDensity) and block until the orchestrator answers
+    SOLID (alpha.solid [-] and Us [m/s] per cell) or STOP (OpenFOAM writes
+    and ends).  After the last step END is sent.
+
+    forceDensity [N/m3] is the integrand of the fluid force on a grain, thesis
+    Eq. (A.3.43): f = -grad p + div(2 mu_eff S), computed as the Gauss-linear
+    gradient of the total pressure p (times rhoFluid when p is kinematic, as
+    in pimpleFoam) minus div(rho devReff) of the turbulence model.
+
+Usage
+    In system/controlDict:
+        libs ("/abs/path/libcouplerFoam.so");
+        functions
+        {
+            coupler
+            {
+                type        couplerExchange;
+                transport   unix;          // unix | tcp | file
+                address     "/tmp/run/coupler.sock";  // socket or folder
+                port        0;             // tcp only
+                timeout     30;            // s, dead/silent peer limit
+                peerPid     1234;          // optional: checked in file mode
+                fields      (p U rho forceDensity);
+                rhoFluid    998.2;         // kg/m3 without a "rho" field
+            }
+        }
+
+\*---------------------------------------------------------------------------*/
+
+#ifndef couplerExchange_H
+#define couplerExchange_H
+
+#include "fvMeshFunctionObject.H"
+#include "volFields.H"
+#include "couplerChannel.H"
+
+#include <chrono>
+#include <memory>
+
+namespace Foam
+{
+namespace functionObjects
+{
+
+class couplerExchange
+:
+    public fvMeshFunctionObject
+{
+    std::unique_ptr<couplerChannel> channel_;
+    wordList fields_;
+    word pName_;
+    scalar rhoFluid_;
+    bool stopped_;
+    bool ended_;
+    double exchangeSeconds_;
+    std::chrono::steady_clock::time_point lastReturn_;
+
+    tmp<volScalarField> fluidDensity() const;
+    tmp<volVectorField> forceDensity() const;
+    label fieldWidth(const word& name) const;
+    void receiveSolid();
+
+public:
+
+    TypeName("couplerExchange");
+
+    couplerExchange
+    (
+        const word& name,
+        const Time& runTime,
+        const dictionary& dict
+    );
+
+    virtual ~couplerExchange() = default;
+
+    virtual bool read(const dictionary& dict);
+    virtual bool execute();
+    virtual bool write();
+    virtual bool end();
+};
+
+} // End namespace functionObjects
+} // End namespace Foam
+
+#endif

@@ -1,0 +1,71 @@
+/*---------------------------------------------------------------------------*\
+    coupler: moving-bed flume -- OpenFOAM plugin
+\*---------------------------------------------------------------------------*/
+
+#include "couplerFields.H"
+#include "fvMesh.H"
+#include "zeroGradientFvPatchFields.H"
+
+const Foam::word Foam::coupler::alphaSolidName("alpha.solid");
+const Foam::word Foam::coupler::solidVelocityName("Us");
+
+
+namespace
+{
+    template<class Type>
+    Foam::GeometricField<Type, Foam::fvPatchField, Foam::volMesh>& lookupOrRead
+    (
+        const Foam::fvMesh& mesh,
+        const Foam::word& name,
+        const Foam::dimensionSet& dims
+    )
+    {
+        typedef Foam::GeometricField<Type, Foam::fvPatchField, Foam::volMesh>
+            fieldType;
+
+        if (mesh.foundObject<fieldType>(name))
+        {
+            return const_cast<fieldType&>(mesh.lookupObject<fieldType>(name));
+        }
+
+        Foam::IOobject io
+        (
+            name,
+            mesh.time().timeName(),
+            mesh,
+            Foam::IOobject::MUST_READ,
+            Foam::IOobject::AUTO_WRITE
+        );
+
+        fieldType* fld = nullptr;
+        if (io.typeHeaderOk<fieldType>(true))
+        {
+            fld = new fieldType(io, mesh);
+        }
+        else
+        {
+            io.readOpt() = Foam::IOobject::NO_READ;
+            fld = new fieldType
+            (
+                io,
+                mesh,
+                Foam::dimensioned<Type>(name, dims, Foam::Zero),
+                Foam::zeroGradientFvPatchField<Type>::typeName
+            );
+        }
+        fld->store();
+        return *fld;
+    }
+}
+
+
+Foam::volScalarField& Foam::coupler::alphaSolid(const fvMesh& mesh)
+{
+    return lookupOrRead<scalar>(mesh, alphaSolidName, dimless);
+}
+
+
+Foam::volVectorField& Foam::coupler::solidVelocity(const fvMesh& mesh)
+{
+    return lookupOrRead<vector>(mesh, solidVelocityName, dimVelocity);
+}

@@ -1,0 +1,79 @@
+/*---------------------------------------------------------------------------*\
+    coupler: moving-bed flume -- OpenFOAM plugin
+
+Class
+    Foam::fv::couplerSolidReset
+
+Description
+    Mass-weighted reset of the cell velocity towards the rigid solid velocity,
+    thesis Eq. (A.3.70):
+
+        U = (rho_s alpha Us + rho_f (1 - alpha) U) / (rho_s alpha + rho_f (1 - alpha))
+
+    applied in correct(U), which the stock solvers (interFoam, pimpleFoam)
+    call after every pressure corrector.  alpha = alpha.solid [-] and
+    Us [m/s] are the fields the exchange function object fills (or read from
+    the time folder).  rho_f is the mixture density field "rho" where it
+    exists (interFoam: water + air) and rhoFluid otherwise.
+
+    The solvers set the face flux phi before correct(U); with correctPhi on,
+    the same mass weight (interpolated to faces) blends phi towards the
+    solid's flux Us_f . S_f, so that the transport of momentum and of
+    alpha.water in the next step sees the reset velocity.
+
+Usage
+    In constant/fvOptions:
+        solidReset
+        {
+            type            couplerSolidReset;
+            rhoSolid        2650;      // kg/m3
+            rhoFluid        998.2;     // kg/m3, used without a "rho" field
+            correctPhi      false;
+            storeBeforeReset false;    // also write U.beforeReset (tests)
+        }
+
+\*---------------------------------------------------------------------------*/
+
+#ifndef couplerSolidReset_H
+#define couplerSolidReset_H
+
+#include "fvOption.H"
+#include "volFields.H"
+
+namespace Foam
+{
+namespace fv
+{
+
+class couplerSolidReset
+:
+    public option
+{
+    scalar rhoSolid_;
+    scalar rhoFluid_;
+    Switch correctPhi_;
+    Switch storeBeforeReset_;
+
+public:
+
+    TypeName("couplerSolidReset");
+
+    couplerSolidReset
+    (
+        const word& name,
+        const word& modelType,
+        const dictionary& dict,
+        const fvMesh& mesh
+    );
+
+    virtual ~couplerSolidReset() = default;
+
+    virtual void correct(volVectorField& U);
+
+    virtual bool read(const dictionary& dict);
+};
+
+} // End namespace fv
+} // End namespace Foam
+
+#endif
