@@ -628,9 +628,10 @@ def _inner_model(annotation: Any) -> Any:
     return None
 
 
-def _case_error(source: str, text: str, error: dict[str, Any]) -> CaseError:
+def _case_error(source: str, text: str, error: dict[str, Any], overridden: Sequence[Sequence[Any]] = ()) -> CaseError:
     loc = [p for p in error["loc"] if p not in ("function-after",)]
-    line = _find_line(text, loc) if text else None
+    from_set = any(tuple(loc[: len(path)]) == tuple(path) for path in overridden)
+    line = None if from_set else (_find_line(text, loc) if text else None)
     allowed = None
     if error["type"] == "extra_forbidden":
         owner = _model_at(loc)
@@ -639,6 +640,8 @@ def _case_error(source: str, text: str, error: dict[str, Any]) -> CaseError:
                 f.alias or name for name, f in owner.model_fields.items() if name not in ("source_text", "source_path")
             ]
     where = f"{source}:{line}" if line else source
+    if from_set:
+        where += " (--set)"
     return CaseError(f"{where}: {_format_loc(loc)}: {_reason(error, allowed)}")
 
 
@@ -723,7 +726,8 @@ def loads_case(text: str, source: str = "<string>", overrides: Iterable[str] = (
     except ValidationError as exc:
         errors = exc.errors()
         # Report the first error; its key path and reason are what the user must fix.
-        raise _case_error(source, text, errors[0]) from None
+        overridden = [parse_override(item)[0] for item in overrides]
+        raise _case_error(source, text, errors[0], overridden) from None
     resolved = text if not overrides else _dump_toml(data)
     return case.model_copy(update={"source_text": resolved, "source_path": source})
 

@@ -1,0 +1,247 @@
+"""The ``coupler`` command: parses, calls, prints; no physics here.
+
+Verbs: ``validate``, ``new``, ``grains``, ``doctor``, ``run``, ``setup``. Every verb that
+takes a case takes ``--set KEY=VALUE`` (repeatable, dotted key paths). Errors print one
+line on stderr and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from coupler.errors import CouplerError
+
+__all__ = ["main", "build_parser", "shipped_cases"]
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CASES_DIR = REPO_ROOT / "cases"
+
+
+def shipped_cases() -> dict[str, Path]:
+    """Shipped case files by name (``cases/*.toml``)."""
+    return {p.stem: p for p in sorted(CASES_DIR.glob("*.toml"))}
+
+
+def _add_set(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a case key (dotted path, e.g. grains.count=200); repeatable",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="coupler", description="A numerical moving-bed flume for gravel-bed rivers.")
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = parser.add_subparsers(dest="verb")
+
+    p = sub.add_parser("validate", help="validate case files")
+    p.add_argument("cases", nargs="+", type=Path)
+    _add_set(p)
+
+    p = sub.add_parser("new", help="copy a shipped case into a new run folder")
+    p.add_argument("template", help=f"shipped case name ({', '.join(shipped_cases()) or 'none'}) or a .toml path")
+    p.add_argument("directory", type=Path)
+
+    p = sub.add_parser("grains", help="list grain classes: volume, mass, principal moments, Corey factor")
+    p.add_argument("case", nargs="?", type=Path, help="a case (default: the five thesis classes)")
+    _add_set(p)
+
+    sub.add_parser("doctor", help="report Python packages, numba threads, OpenFOAM, LIGGGHTS and the plugin")
+
+    p = sub.add_parser("run", help="run a case")
+    p.add_argument("case", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="run folder (must not exist unless --force)")
+    p.add_argument("--force", action="store_true", help="replace an existing run folder")
+    _add_set(p)
+
+    p = sub.add_parser("setup", help="install OpenFOAM/LIGGGHTS and build the OpenFOAM plugin")
+    p.add_argument("setup_args", nargs=argparse.REMAINDER, help="arguments passed to the setup step")
+    return parser
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from coupler.case import load_case
+
+    failures = 0
+    for path in args.cases:
+        try:
+            case = load_case(path, args.overrides)
+        except CouplerError as exc:
+            print(f"coupler: error: {exc}", file=sys.stderr)
+            failures += 1
+            continue
+        scene = " + ".join(part for part, on in (("fluid", case.has_fluid), ("grains", case.has_grains)) if on)
+        shape = "x".join(str(n) for n in case.domain.shape)
+        print(f"{path}: ok ({case.name}: {scene}, {shape} cells, backend {case.coupling.backend})")
+    return 2 if failures else 0
+
+
+def _new(args: argparse.Namespace) -> int:
+    cases = shipped_cases()
+    source = cases.get(args.template)
+    if source is None:
+        candidate = Path(args.template)
+        if candidate.is_file():
+            source = candidate
+        else:
+            raise CouplerError(f"new: unknown template '{args.template}' (shipped: {', '.join(cases)})")
+    dest = args.directory
+    if dest.exists() and any(dest.iterdir()):
+        raise CouplerError(f"{dest}: folder exists and is not empty; choose a new folder")
+    from coupler.case import load_case
+
+    load_case(source)
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(source, dest / "case.toml")
+    target = dest / "case.toml"
+    print(f"{target}: copied from {source}; run it with: coupler run {target} --out {dest / 'run'}")
+    return 0
+
+
+def _grains(args: argparse.Namespace) -> int:
+    from coupler.grains import describe, grain_templates, thesis_classes
+
+    if args.case is None:
+        templates = thesis_classes()
+        print("thesis classes (density 2650 kg/m3, default shape a:b:c = 1:0.75:0.55):")
+    else:
+        from coupler.case import load_case
+
+        case = load_case(args.case, args.overrides)
+        templates = grain_templates(case)
+        if not templates:
+            raise CouplerError(f"{args.case}: grains: this case has no grains")
+    print("\n".join(describe(templates)))
+    return 0
+
+
+def _version_of(module: str) -> str:
+    try:
+        mod = importlib.import_module(module)
+    except Exception as exc:  # noqa: BLE001 - doctor reports any import failure
+        return f"MISSING ({type(exc).__name__}: {exc})"
+    return str(getattr(mod, "__version__", "present"))
+
+
+def _openfoam_version() -> str:
+    bashrc = Path("/usr/share/openfoam/etc/bashrc")
+    if not bashrc.is_file():
+        return "MISSING (install: sudo apt-get install -y openfoam, or `coupler setup`)"
+    try:
+        out = subprocess.run(
+            ["bash", "-c", f". {bashrc} >/dev/null 2>&1; echo $WM_PROJECT_VERSION; command -v interFoam"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"BROKEN ({exc})"
+    lines = out.stdout.split()
+    if len(lines) < 2:
+        return "BROKEN (environment loads but interFoam is not on PATH)"
+    return f"{lines[0]} ({lines[1]})"
+
+
+def _liggghts_version() -> str:
+    candidates = [Path("/usr/lib/x86_64-linux-gnu/libliggghts.so.3"), Path("/usr/lib/libliggghts.so.3")]
+    candidates += sorted(Path("/usr/lib").glob("*/libliggghts.so*"))
+    lib = next((p for p in candidates if p.exists()), None)
+    version = ""
+    if shutil.which("dpkg-query"):
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "liggghts"], capture_output=True, text=True)
+        version = out.stdout.strip()
+    if lib is None:
+        return "MISSING (install: sudo apt-get install -y liggghts libliggghts-dev, or `coupler setup`)"
+    return f"{version or 'unknown version'} ({lib})"
+
+
+def _doctor(args: argparse.Namespace) -> int:
+    from coupler import __version__
+
+    print(f"coupler {__version__} on Python {platform.python_version()} ({sys.executable})")
+    for module in ("numpy", "scipy", "numba", "h5py", "pydantic", "meshio", "pyvista", "matplotlib", "tqdm"):
+        print(f"  {module:<11} {_version_of(module)}")
+    try:
+        import numba
+
+        print(
+            f"  numba threads: {numba.get_num_threads()} (of {numba.config.NUMBA_NUM_THREADS}; set NUMBA_NUM_THREADS)"
+        )
+    except Exception as exc:  # noqa: BLE001
+        print(f"  numba threads: unavailable ({exc})")
+    print(f"OpenFOAM:  {_openfoam_version()}")
+    print(f"LIGGGHTS:  {_liggghts_version()}")
+    try:
+        from coupler.foam.setup import plugin_status
+
+        status = plugin_status()
+        built = status.get("plugin_built") and status.get("plugin_up_to_date")
+        state = "built" if built else "NOT BUILT or out of date (install: coupler setup)"
+        print(f"OpenFOAM plugin: {state} ({status.get('plugin', '')})")
+        for key, value in status.items():
+            if key not in ("plugin_built", "plugin"):
+                print(f"  {key}: {value}")
+    except Exception as exc:  # noqa: BLE001 - report, don't fail the doctor
+        print(f"OpenFOAM plugin: unknown ({type(exc).__name__}: {exc}); run: coupler setup")
+    from coupler.grains import describe, thesis_classes
+
+    print("thesis grain classes:")
+    print("\n".join("  " + row for row in describe(thesis_classes())))
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from coupler.case import load_case
+    from coupler.runner import run_case
+
+    case = load_case(args.case, args.overrides)
+    summary = run_case(case, args.out, force=args.force)
+    print(f"{args.out}: done ({', '.join(f'{k}={v}' for k, v in summary.items() if not isinstance(v, dict | list))})")
+    return 0
+
+
+def _setup(args: argparse.Namespace) -> int:
+    from coupler.foam.setup import main_setup
+
+    return int(main_setup(list(args.setup_args)))
+
+
+VERBS = {"validate": _validate, "new": _new, "grains": _grains, "doctor": _doctor, "run": _run, "setup": _setup}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.version:
+        from coupler import __version__
+
+        print(__version__)
+        return 0
+    if args.verb is None:
+        parser.print_help()
+        return 2
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    try:
+        return VERBS[args.verb](args)
+    except CouplerError as exc:
+        print(f"coupler: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("coupler: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

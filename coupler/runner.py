@@ -1,0 +1,99 @@
+"""Run a case: make the run folder, keep the resolved case and the log, dispatch by scene.
+
+The scene decides what runs (skip what a scene does not need):
+
+============  ============  ==============================================
+backend       scene         engine
+============  ============  ==============================================
+native        grains only   native DEM (``coupler.native.dem.run``)
+native        fluid only    native one-fluid LES (``coupler.native.fluid_run``)
+native        both          native resolved coupling (``coupler.native.simulation``)
+external      grains only   LIGGGHTS (``coupler.liggghts.run``)
+external      fluid only    OpenFOAM (``coupler.foam.run``)
+============  ============  ==============================================
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from collections.abc import Callable
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+from coupler.case import Case
+from coupler.errors import CouplerError
+
+__all__ = ["run_case", "engine_for", "prepare_run_dir", "ENGINES"]
+
+log = logging.getLogger("coupler")
+
+#: (backend, has_fluid, has_grains) -> "module:function"
+ENGINES: dict[tuple[str, bool, bool], str] = {
+    ("native", False, True): "coupler.native.dem.run:run_dem",
+    ("native", True, False): "coupler.native.fluid_run:run_fluid",
+    ("native", True, True): "coupler.native.simulation:run_coupled",
+    ("external", False, True): "coupler.liggghts.run:run_liggghts",
+    ("external", True, False): "coupler.foam.run:run_foam",
+}
+
+
+def engine_for(case: Case) -> Callable[[Case, Path], dict[str, Any]]:
+    """The function that runs this scene on its backend."""
+    key = (case.coupling.backend, case.has_fluid, case.has_grains)
+    target = ENGINES.get(key)
+    if target is None:
+        raise CouplerError(
+            f"{case.source_path}: coupling.backend: the external backend does not yet run coupled "
+            'fluid + grain scenes (OpenFOAM + LIGGGHTS coupling is the next milestone); use backend = "native"'
+        )
+    module, function = target.split(":")
+    try:
+        return getattr(import_module(module), function)
+    except (ImportError, AttributeError) as exc:
+        raise CouplerError(f"{case.source_path}: the engine {target} is not available: {exc}") from None
+
+
+def prepare_run_dir(out_dir: str | Path, force: bool = False) -> Path:
+    """Create ``out_dir``; refuse an existing non-empty folder unless ``force`` (which clears it)."""
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        if not force:
+            raise CouplerError(f"{out}: run folder exists and is not empty; choose another --out or pass --force")
+        if out.is_dir():
+            shutil.rmtree(out)
+        else:
+            out.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, Any]:
+    """Run ``case`` into ``out_dir`` (``results.h5``, ``case.toml``, ``run.log``, ``summary.json``, ``vtk/``)."""
+    engine = engine_for(case)
+    out = prepare_run_dir(out_dir, force)
+    (out / "case.toml").write_text(case.source_text, encoding="utf-8")
+    handler = logging.FileHandler(out / "run.log", encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    started = time.perf_counter()
+    try:
+        log.info("case %s (%s) backend %s", case.name, case.source_path, case.coupling.backend)
+        summary = dict(engine(case, out) or {})
+        summary.setdefault("wall_time_s", time.perf_counter() - started)
+        log.info("done: %s", summary)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+        return summary
+    except CouplerError as exc:
+        log.error("%s", exc)
+        raise
+    except Exception:
+        log.exception("run failed")
+        raise
+    finally:
+        log.removeHandler(handler)
+        handler.close()
