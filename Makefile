@@ -1,0 +1,31 @@
+# coupler: the two commands a fresh machine needs are `make demo` and `make test`.
+PYTHON ?= python3
+PIP := $(PYTHON) -m pip
+DEMO_OUT ?= runs/demo
+# `make demo` runs a short window of the gravel flume; `make demo FULL=1` runs the whole case.
+DEMO_SET := $(if $(FULL),,--set time.end=0.5 --set output.interval=0.05)
+
+.PHONY: install setup demo test test-fast bench lint
+
+install:
+	$(PIP) install --quiet -e '.[test]'
+
+# OpenFOAM + LIGGGHTS (Debian packages) and the OpenFOAM plugin (cached; rebuilt when its sources change).
+setup: install
+	coupler setup
+
+demo: install
+	coupler run cases/gravel_flume.toml --out $(DEMO_OUT) --force $(DEMO_SET)
+
+test: setup
+	ruff check coupler tests benchmarks
+	$(PYTHON) -m pytest tests
+
+test-fast: install
+	$(PYTHON) -m pytest tests/unit -q
+
+bench: install
+	for b in benchmarks/*.py; do echo "== $$b"; $(PYTHON) $$b || exit 1; done
+
+lint:
+	ruff check coupler tests benchmarks
