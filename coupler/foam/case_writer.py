@@ -1,0 +1,481 @@
+"""Write a :class:`coupler.case.Case` as an OpenFOAM (v1912) case folder.
+
+The scene picks the solver: ``interFoam`` (water and air, VOF) when ``fluid.free_surface``
+is set, ``pimpleFoam`` (one incompressible fluid, the case's water) otherwise. The writer
+produces ``system/`` (blockMeshDict, controlDict, fvSchemes, fvSolution, decomposeParDict
+from ``foam_templates/``), ``constant/`` (transportProperties, g, turbulenceProperties) and
+``0/`` (U, p_rgh or p, alpha.water written directly from the initial water region, nut
+with LES). The boundary conditions come from the case's faces:
+
+============  ==========================================  ==========================  ==============
+case face     U                                           p_rgh (interFoam) / p       alpha.water
+============  ==========================================  ==========================  ==============
+no_slip       noSlip                                      fixedFluxPressure / zeroG.  zeroGradient
+free_slip     slip                                        fixedFluxPressure / zeroG.  zeroGradient
+inflow Q      variableHeightFlowRateInletVelocity /       fixedFluxPressure / zeroG.  fixedValue
+              flowRateInletVelocity (hydrograph: table)                               (wet fraction)
+inflow U      fixedValue (U n, wet part of the inlet)     fixedFluxPressure / zeroG.  fixedValue
+outflow       inletOutlet (0 back-flow)                   zeroGradient (fixedValue 0  zeroGradient
+                                                          without an atmosphere) / 0
+atmosphere    pressureInletOutletVelocity                 totalPressure p0 = 0        inletOutlet (air)
+periodic      cyclic                                      cyclic                      cyclic
+============  ==========================================  ==========================  ==============
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from coupler.case import Case
+from coupler.errors import CaseError
+from coupler.foam.dictionary import Dimensions, FoamFile, Quoted, read_foam_file, write_foam_file
+from coupler.foam.fields import DIMENSIONLESS, FoamField, write_field
+from coupler.foam.mesh import FACES, BoxGrid, block_mesh_dict, patch_type
+from coupler.foam.runner import set_decomposition
+
+__all__ = [
+    "TEMPLATES",
+    "FoamCase",
+    "box_overlap_fraction",
+    "initial_water_fraction",
+    "inlet_wet_fraction",
+    "select_solver",
+    "smagorinsky_ck",
+    "write_foam_case",
+]
+
+#: Folder of the dictionaries that the writer fills (repository root / foam_templates).
+TEMPLATES = Path(__file__).resolve().parents[2] / "foam_templates"
+
+#: Dissipation constant of OpenFOAM's Smagorinsky model (v1912 default).
+SMAGORINSKY_CE = 1.048
+
+_DIM_VELOCITY = Dimensions((0, 1, -1, 0, 0, 0, 0))
+_DIM_PRESSURE = Dimensions((1, -1, -2, 0, 0, 0, 0))
+_DIM_KINEMATIC_PRESSURE = Dimensions((0, 2, -2, 0, 0, 0, 0))
+_DIM_VISCOSITY = Dimensions((0, 2, -1, 0, 0, 0, 0))
+
+
+@dataclass(frozen=True)
+class FoamCase:
+    """An OpenFOAM case folder written from a coupler case.
+
+    Attributes
+    ----------
+    path
+        The case folder.
+    solver
+        ``interFoam`` or ``pimpleFoam``.
+    grid
+        The box grid (OpenFOAM cell order).
+    fields
+        Names of the fields written in ``0/``.
+    pressure
+        ``p_rgh`` (interFoam, Pa) or ``p`` (pimpleFoam, kinematic m2/s2).
+    ranks
+        MPI ranks the case is decomposed for (1 = serial).
+    patches
+        Case face -> OpenFOAM patch type.
+    """
+
+    path: Path
+    solver: str
+    grid: BoxGrid
+    fields: tuple[str, ...]
+    pressure: str
+    ranks: int
+    patches: dict[str, str]
+
+    @property
+    def free_surface(self) -> bool:
+        return self.solver == "interFoam"
+
+
+def select_solver(case: Case) -> str:
+    """``interFoam`` for a free-surface scene, ``pimpleFoam`` otherwise.
+
+    Raises
+    ------
+    CaseError
+        If the case has no fluid.
+    """
+    if case.fluid is None:
+        raise CaseError(f"{case.source_path}: fluid: OpenFOAM needs a [fluid] table (this is a DEM-only case)")
+    return "interFoam" if case.fluid.free_surface else "pimpleFoam"
+
+
+def smagorinsky_ck(cs: float, ce: float = SMAGORINSKY_CE) -> float:
+    """OpenFOAM's ``Ck`` that gives the Smagorinsky constant ``cs``.
+
+    OpenFOAM's Smagorinsky model computes nu_t = Ck Delta sqrt(k) with k from the local
+    equilibrium Ce k^(3/2) / Delta = 2 nu_t |S|^2 (Fureby et al. 1997), which equals
+    nu_t = (Cs Delta)^2 sqrt(2 S:S) (Deardorff 1970) when Cs^2 = Ck sqrt(Ck / Ce), i.e.
+    Ck = (Cs^2 sqrt(Ce))^(2/3).
+
+    Parameters
+    ----------
+    cs
+        Smagorinsky constant (dimensionless, e.g. 0.1).
+    ce
+        OpenFOAM's dissipation constant (default 1.048).
+    """
+    return float((cs * cs * math.sqrt(ce)) ** (2.0 / 3.0))
+
+
+def box_overlap_fraction(
+    lower: npt.NDArray[np.float64], upper: npt.NDArray[np.float64],
+    box_lower: npt.ArrayLike, box_upper: npt.ArrayLike,
+) -> npt.NDArray[np.float64]:
+    """Fraction of each axis-aligned cell [lower, upper] covered by one box (exact).
+
+    Parameters
+    ----------
+    lower, upper
+        Cell corners, arrays of shape (n, d) (m).
+    box_lower, box_upper
+        The box's corners (d,) (m); -inf / +inf for unbounded sides.
+    """
+    lo = np.maximum(lower, np.asarray(box_lower, dtype=np.float64))
+    hi = np.minimum(upper, np.asarray(box_upper, dtype=np.float64))
+    covered = np.clip(hi - lo, 0.0, None) / (upper - lower)
+    return np.prod(covered, axis=1)
+
+
+def _water_boxes(case: Case) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
+    fluid = case.fluid
+    boxes = []
+    if fluid is None:
+        return boxes
+    if fluid.water_depth is not None:
+        top = case.domain.lower[2] + fluid.water_depth
+        boxes.append((np.array([-np.inf, -np.inf, -np.inf]), np.array([np.inf, np.inf, top])))
+    if fluid.water_region is not None:
+        boxes.append((np.asarray(fluid.water_region.lower, float), np.asarray(fluid.water_region.upper, float)))
+    return boxes
+
+
+def initial_water_fraction(case: Case, grid: BoxGrid) -> npt.NDArray[np.float64]:
+    """alpha.water of each cell (OpenFOAM order): volume fraction of the initial water.
+
+    The initial water is the union of the layer below ``fluid.water_depth`` (above the
+    domain's lower z) and the box ``fluid.water_region``; both are axis-aligned, so the
+    union's overlap with each cell is exact: |A u B| = |A| + |B| - |A n B|.
+    """
+    centres = grid.cell_centres()
+    half = 0.5 * grid.spacing
+    lo, hi = centres - half, centres + half
+    boxes = _water_boxes(case)
+    alpha = np.zeros(grid.n_cells)
+    if not boxes:
+        return alpha
+    for blo, bhi in boxes:
+        alpha += box_overlap_fraction(lo, hi, blo, bhi)
+    if len(boxes) == 2:
+        (alo, ahi), (blo, bhi) = boxes
+        alpha -= box_overlap_fraction(lo, hi, np.maximum(alo, blo), np.minimum(ahi, bhi))
+    return np.clip(alpha, 0.0, 1.0)
+
+
+def inlet_wet_fraction(case: Case, grid: BoxGrid, face: str, depth: float | None) -> npt.NDArray[np.float64]:
+    """Wet fraction of each face of an inflow patch: the part below ``depth`` above the floor.
+
+    ``depth`` None (no free surface) gives 1 everywhere.
+    """
+    n = grid.face_count(face)
+    if depth is None:
+        return np.ones(n)
+    z = grid.face_centres(face)[:, 2]
+    if face[0] == "z":
+        raise CaseError(f"{case.source_path}: boundaries.{face}: an inflow with a depth must be a side face")
+    dz = grid.spacing[2]
+    top = case.domain.lower[2] + depth
+    return np.clip((top - (z - 0.5 * dz)) / dz, 0.0, 1.0)
+
+
+def _flow_rate_function(face: str, case: Case) -> tuple[Any, ...]:
+    """Function1 of the discharge (m3/s): ``constant Q`` or ``table ((t Q) ...)``."""
+    b = case.boundaries.face(face)
+    if b.discharge is not None:
+        return ("constant", float(b.discharge))
+    assert b.hydrograph is not None
+    return ("table", [[float(t), float(q)] for t, q in b.hydrograph])
+
+
+def _boundary_conditions(case: Case, grid: BoxGrid, solver: str) -> dict[str, dict[str, dict[str, Any]]]:
+    """Field name -> patch -> boundary dictionary."""
+    interfoam = solver == "interFoam"
+    pname = "p_rgh" if interfoam else "p"
+    types = {f: case.boundaries.face(f).type for f in FACES}
+    has_atmosphere = "atmosphere" in types.values()
+    les = case.turbulence.model == "smagorinsky"
+    out: dict[str, dict[str, dict[str, Any]]] = {"U": {}, pname: {}}
+    if interfoam:
+        out["alpha.water"] = {}
+    if les:
+        out["nut"] = {}
+    zero_vec = (0.0, 0.0, 0.0)
+    wall_p = {"type": "fixedFluxPressure", "value": 0.0} if interfoam else {"type": "zeroGradient"}
+    for face, kind in types.items():
+        U: dict[str, Any]
+        p: dict[str, Any]
+        alpha: dict[str, Any] = {"type": "zeroGradient"}
+        nut: dict[str, Any] = {"type": "zeroGradient"}
+        if kind == "periodic":
+            U = p = alpha = nut = {"type": "cyclic"}
+        elif kind == "no_slip":
+            U, p = {"type": "noSlip"}, dict(wall_p)
+        elif kind == "free_slip":
+            U, p = {"type": "slip"}, dict(wall_p)
+        elif kind == "inflow":
+            b = case.boundaries.face(face)
+            wet = inlet_wet_fraction(case, grid, face, b.depth if interfoam else None)
+            p = dict(wall_p)
+            if interfoam:
+                alpha = {"type": "fixedValue", "value": wet}
+            if b.velocity is not None:
+                U = {"type": "fixedValue", "value": wet[:, None] * (b.velocity * grid.inward_normal(face))}
+            elif interfoam:
+                U = {"type": "variableHeightFlowRateInletVelocity", "flowRate": _flow_rate_function(face, case),
+                     "alpha": "alpha.water", "value": zero_vec}
+            else:
+                U = {"type": "flowRateInletVelocity", "volumetricFlowRate": _flow_rate_function(face, case),
+                     "value": zero_vec}
+        elif kind == "outflow":
+            U = {"type": "inletOutlet", "inletValue": zero_vec, "value": zero_vec}
+            if interfoam and has_atmosphere:
+                p = {"type": "zeroGradient"}
+            else:
+                p = {"type": "fixedValue", "value": 0.0}
+        elif kind == "atmosphere":
+            U = {"type": "pressureInletOutletVelocity", "value": zero_vec}
+            p = {"type": "totalPressure", "p0": 0.0, "value": 0.0}
+            if interfoam:
+                alpha = {"type": "inletOutlet", "inletValue": 0.0, "value": 0.0}
+        else:  # pragma: no cover - the case model admits no other type
+            raise CaseError(f"{case.source_path}: boundaries.{face}.type: {kind!r} has no OpenFOAM mapping")
+        out["U"][face] = U
+        out[pname][face] = p
+        if interfoam:
+            out["alpha.water"][face] = alpha
+        if les:
+            out["nut"][face] = nut
+    return out
+
+
+def _check_supported(case: Case, solver: str) -> None:
+    src = case.source_path
+    fluid = case.fluid
+    assert fluid is not None
+    periodic = any(case.boundaries.periodic)
+    drive = np.asarray(fluid.driving_acceleration, dtype=float)
+    if solver == "interFoam" and periodic and np.any(drive != 0.0):
+        raise CaseError(
+            f"{src}: fluid.driving_acceleration: stock interFoam has no density-weighted body force and a "
+            "tilted gravity is not periodic in p_rgh; use inflow/outflow faces or the native backend")
+    if case.bed is not None and (case.bed.type != "flat" or (
+            case.bed.elevation is not None and case.bed.elevation > case.domain.lower[2])):
+        raise CaseError(f"{src}: bed: a fluid-only OpenFOAM run has no solid cells; a grain bed or a flat bed "
+                        "above the domain floor needs the coupled run (coupling plugin)")
+    if fluid.surface_tension > 0 and solver != "interFoam":
+        raise CaseError(f"{src}: fluid.surface_tension: needs a free surface (interFoam)")
+
+
+def _first_time_step(case: Case, grid: BoxGrid) -> float:
+    """A first dt (s) inside the CFL limit for the velocity scales of the scene."""
+    fluid = case.fluid
+    assert fluid is not None
+    speeds = [float(np.linalg.norm(fluid.initial_velocity))]
+    g = float(np.linalg.norm(case.domain.gravity))
+    depth = max([fluid.water_depth or 0.0] + [
+        (fluid.water_region.upper[2] - fluid.water_region.lower[2]) if fluid.water_region else 0.0])
+    if fluid.free_surface and depth > 0:
+        speeds.append(math.sqrt(2.0 * g * depth))  # free-fall speed of the water column
+    for face in FACES:
+        b = case.boundaries.face(face)
+        if b.type == "inflow":
+            if b.velocity is not None:
+                speeds.append(b.velocity)
+            else:
+                normal = "xyz".index(face[0])
+                sizes = [case.domain.size[a] for a in range(3) if a != normal]
+                area = sizes[0] * sizes[1]
+                if b.depth is not None and fluid.free_surface:
+                    area = area / case.domain.size[2] * b.depth  # side face: width x depth
+                q = max(row[1] for row in b.hydrograph) if b.hydrograph else float(b.discharge or 0.0)
+                speeds.append(q / area)
+    scale = max(max(speeds), 1e-3)
+    dt = case.time.cfl * float(np.min(grid.spacing)) / scale
+    if case.time.max_dt is not None:
+        dt = min(dt, case.time.max_dt)
+    return min(dt, case.output_interval)
+
+
+def _template(name: str) -> FoamFile:
+    path = TEMPLATES / name
+    if not path.is_file():
+        raise CaseError(f"{path}: OpenFOAM template missing from the installation")
+    return read_foam_file(path)
+
+
+def write_foam_case(
+    case: Case,
+    dest: str | Path,
+    *,
+    write_format: str = "binary",
+    ranks: int | None = None,
+    overwrite: bool = False,
+) -> FoamCase:
+    """Write the OpenFOAM case of a coupler case into ``dest``.
+
+    Parameters
+    ----------
+    case
+        The validated case; it needs a ``[fluid]`` table.
+    dest
+        Case folder to create.
+    write_format
+        ``binary`` (default, bit-exact) or ``ascii`` for the fields and OpenFOAM's output.
+    ranks
+        MPI ranks to decompose for (default ``coupling.ranks``).
+    overwrite
+        Replace an existing folder.
+
+    Returns
+    -------
+    FoamCase
+        What was written (solver, grid, fields, patches).
+
+    Raises
+    ------
+    CaseError
+        If the scene is not supported by stock OpenFOAM (message names the key and why).
+    """
+    solver = select_solver(case)
+    _check_supported(case, solver)
+    if write_format not in ("binary", "ascii"):
+        raise CaseError(f"write_format must be binary or ascii, not {write_format!r}")
+    ranks = case.coupling.ranks if ranks is None else ranks
+    if ranks < 1:
+        raise CaseError(f"coupling.ranks: must be >= 1, got {ranks}")
+    path = Path(dest)
+    if path.exists():
+        if not overwrite:
+            raise CaseError(f"{path}: OpenFOAM case folder exists (pass overwrite=True to replace it)")
+        shutil.rmtree(path)
+    (path / "0").mkdir(parents=True)
+    fluid = case.fluid
+    assert fluid is not None
+    grid = BoxGrid.from_domain(case.domain)
+    binary = write_format == "binary"
+    interfoam = solver == "interFoam"
+    water, air = case.fluids.water, case.fluids.air
+    les = case.turbulence.model == "smagorinsky"
+
+    # ---- system/
+    write_foam_file(path / "system" / "blockMeshDict", block_mesh_dict(case))
+    control = _template("controlDict")
+    body = control.body
+    assert isinstance(body, dict)
+    fixed_dt = case.time.dt is not None
+    body["application"] = solver
+    body["endTime"] = float(case.time.end)
+    body["deltaT"] = float(case.time.dt) if fixed_dt else _first_time_step(case, grid)
+    body["writeControl"] = "runTime" if fixed_dt else "adjustable"
+    body["writeInterval"] = float(case.output_interval)
+    body["writeFormat"] = write_format
+    body["adjustTimeStep"] = "no" if fixed_dt else "yes"
+    body["maxCo"] = float(case.time.cfl)
+    body["maxAlphaCo"] = float(case.time.cfl)
+    body["maxDeltaT"] = float(case.time.max_dt if case.time.max_dt is not None else case.output_interval)
+    write_foam_file(path / "system" / "controlDict", control)
+
+    schemes = _template(f"{solver}/fvSchemes")
+    div = schemes.body["divSchemes"]  # type: ignore[index]
+    key = "div(rhoPhi,U)" if interfoam else "div(phi,U)"
+    div[key] = ("Gauss", "linearUpwind", "grad(U)") if fluid.advection == "tvd" else ("Gauss", "linear")
+    if les:
+        div["div(phi,k)"] = ("Gauss", "limitedLinear", 1)
+    write_foam_file(path / "system" / "fvSchemes", schemes)
+
+    solution = _template(f"{solver}/fvSolution")
+    pname = "p_rgh" if interfoam else "p"
+    solution.body["solvers"][pname]["tolerance"] = float(fluid.pressure_tolerance)  # type: ignore[index]
+    solution.body["solvers"][pname]["maxIter"] = int(fluid.pressure_max_iterations)  # type: ignore[index]
+    write_foam_file(path / "system" / "fvSolution", solution)
+
+    write_foam_file(path / "system" / "decomposeParDict", _template("decomposeParDict"))
+    if ranks > 1:
+        set_decomposition(path, ranks)
+
+    drive = np.asarray(fluid.driving_acceleration, dtype=float)
+    gravity = np.asarray(case.domain.gravity, dtype=float)
+    if np.any(drive != 0.0):
+        if interfoam:
+            # a body force per unit mass adds to gravity exactly (rho a); _check_supported refused periodic faces
+            gravity = gravity + drive
+        else:
+            options = {"drivingAcceleration": {
+                "type": "vectorSemiImplicitSource", "active": "yes", "selectionMode": "all",
+                "volumeMode": "specific",
+                "injectionRateSuSp": {"U": ([float(v) for v in drive], 0)},
+            }}
+            write_foam_file(path / "system" / "fvOptions", FoamFile(_header("fvOptions", "system"), options))
+
+    # ---- constant/
+    g_file = FoamFile({"version": "2.0", "format": "ascii", "class": "uniformDimensionedVectorField",
+                       "location": Quoted("constant"), "object": "g"},
+                      {"dimensions": Dimensions((0, 1, -2, 0, 0, 0, 0)), "value": [float(v) for v in gravity]})
+    write_foam_file(path / "constant" / "g", g_file)
+    if interfoam:
+        transport: dict[str, Any] = {
+            "phases": ["water", "air"],
+            "water": {"transportModel": "Newtonian", "nu": float(water.viscosity), "rho": float(water.density)},
+            "air": {"transportModel": "Newtonian", "nu": float(air.viscosity), "rho": float(air.density)},
+            "sigma": float(fluid.surface_tension),
+        }
+    else:
+        transport = {"transportModel": "Newtonian", "nu": (_DIM_VISCOSITY, float(water.viscosity)),
+                     "rho": float(water.density)}
+    write_foam_file(path / "constant" / "transportProperties",
+                    FoamFile(_header("transportProperties", "constant"), transport))
+    if les:
+        turbulence: dict[str, Any] = {"simulationType": "LES", "LES": {
+            "LESModel": "Smagorinsky", "turbulence": "on", "printCoeffs": "on", "delta": "cubeRootVol",
+            "cubeRootVolCoeffs": {"deltaCoeff": 1},
+            "SmagorinskyCoeffs": {"Ck": smagorinsky_ck(case.turbulence.smagorinsky_constant),
+                                  "Ce": SMAGORINSKY_CE},
+        }}
+    else:
+        turbulence = {"simulationType": "laminar"}
+    write_foam_file(path / "constant" / "turbulenceProperties",
+                    FoamFile(_header("turbulenceProperties", "constant"), turbulence))
+
+    # ---- 0/
+    bcs = _boundary_conditions(case, grid, solver)
+    velocity = np.broadcast_to(np.asarray(fluid.initial_velocity, dtype=float), (grid.n_cells, 3))
+    fields: list[FoamField] = [
+        FoamField("U", "volVectorField", _DIM_VELOCITY, np.ascontiguousarray(velocity), bcs["U"]),
+        FoamField(pname, "volScalarField", _DIM_PRESSURE if interfoam else _DIM_KINEMATIC_PRESSURE, 0.0,
+                  bcs[pname]),
+    ]
+    if interfoam:
+        fields.append(FoamField("alpha.water", "volScalarField", DIMENSIONLESS,
+                                initial_water_fraction(case, grid), bcs["alpha.water"]))
+    if les:
+        fields.append(FoamField("nut", "volScalarField", _DIM_VISCOSITY, 0.0, bcs["nut"]))
+    for f in fields:
+        write_field(path / "0" / f.name, f, binary=binary)
+    return FoamCase(path=path, solver=solver, grid=grid, fields=tuple(f.name for f in fields), pressure=pname,
+                    ranks=ranks, patches={face: patch_type(case.boundaries.face(face).type) for face in FACES})
+
+
+def _header(obj: str, location: str) -> dict[str, Any]:
+    return {"version": "2.0", "format": "ascii", "class": "dictionary", "location": Quoted(location),
+            "object": obj}

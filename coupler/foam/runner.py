@@ -1,0 +1,212 @@
+"""Run OpenFOAM programs as subprocesses with Debian's OpenFOAM environment.
+
+The environment is that of ``. /usr/share/openfoam/etc/bashrc`` (captured once per
+process). Each program writes ``log.<program>`` in the case folder; a non-zero exit status
+or a ``FOAM FATAL ERROR`` in the log becomes one :class:`coupler.errors.ExternalCodeError`
+line that carries OpenFOAM's own message and the log's path. Parallel runs decompose the
+case (``decomposePar``) and start ``mpirun -np N <solver> -parallel`` (with
+``--allow-run-as-root`` as root, ``--oversubscribe`` when N exceeds the cores).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from collections.abc import Sequence
+from functools import lru_cache
+from pathlib import Path
+
+from coupler.errors import CouplerError, ExternalCodeError
+
+__all__ = [
+    "FOAM_BASHRC",
+    "fatal_error_message",
+    "foam_environment",
+    "have_openfoam",
+    "run_foam_program",
+    "run_solver",
+    "set_decomposition",
+]
+
+#: Debian's OpenFOAM environment script.
+FOAM_BASHRC = Path(os.environ.get("COUPLER_FOAM_BASHRC", "/usr/share/openfoam/etc/bashrc"))
+
+_FATAL = re.compile(r"--> FOAM FATAL (IO )?ERROR[^\n]*\n(?P<body>.*?)(?:\n(\[\d+\])?\s*\n|\Z)", re.DOTALL)
+
+
+def have_openfoam() -> bool:
+    """True if Debian's OpenFOAM (bashrc and the solvers) is installed."""
+    return FOAM_BASHRC.is_file() and shutil.which("interFoam") is not None
+
+
+@lru_cache(maxsize=1)
+def foam_environment() -> dict[str, str]:
+    """Environment variables after sourcing OpenFOAM's bashrc (cached).
+
+    Raises
+    ------
+    CouplerError
+        If OpenFOAM is not installed (names the missing file and how to install it).
+    """
+    if not FOAM_BASHRC.is_file():
+        raise CouplerError(f"{FOAM_BASHRC}: OpenFOAM environment not found; install it with "
+                           "'apt-get install openfoam' or run 'coupler setup'")
+    # the Debian bashrc prints harmless complaints about missing helper scripts: drop stderr
+    out = subprocess.run(
+        ["bash", "-c", f'. "{FOAM_BASHRC}" >/dev/null 2>&1; env -0'],
+        capture_output=True, check=False, timeout=60,
+    )
+    if out.returncode != 0:
+        raise CouplerError(f"{FOAM_BASHRC}: sourcing the OpenFOAM environment failed (status {out.returncode})")
+    env = {}
+    for item in out.stdout.split(b"\0"):
+        if b"=" in item:
+            k, v = item.split(b"=", 1)
+            env[k.decode()] = v.decode(errors="replace")
+    env.pop("BASH_FUNC_", None)
+    return env
+
+
+def fatal_error_message(log_text: str) -> str | None:
+    """OpenFOAM's fatal error message from a log, joined to one line (None if there is none)."""
+    m = _FATAL.search(log_text)
+    if not m:
+        return None
+    lines = []
+    for raw in m.group("body").splitlines():
+        ln = re.sub(r"^\[\d+\]\s?", "", raw.strip()).strip()  # MPI rank prefix
+        if "FOAM exiting" in ln or "FOAM parallel run exiting" in ln or ln.startswith("---"):
+            break
+        if ln and not ln.startswith(("From ", "in file")):
+            lines.append(ln)
+    text = " ".join(lines)
+    return re.sub(r"\s+", " ", text).strip() or "FOAM FATAL ERROR (no message)"
+
+
+def run_foam_program(
+    program: str,
+    case_dir: str | Path,
+    args: Sequence[str] = (),
+    *,
+    log_name: str | None = None,
+    timeout: float | None = None,
+    mpi_ranks: int = 1,
+) -> Path:
+    """Run one OpenFOAM program in a case folder; returns the path of its log.
+
+    Parameters
+    ----------
+    program
+        Program name, e.g. ``blockMesh``, ``checkMesh``, ``interFoam``.
+    case_dir
+        Case folder (passed as ``-case``).
+    args
+        Further arguments (never through a shell).
+    log_name
+        Log file name in the case folder (default ``log.<program>``).
+    timeout
+        Wall-clock limit (s); None for none.
+    mpi_ranks
+        More than 1 runs ``mpirun -np N <program> -parallel``.
+
+    Raises
+    ------
+    ExternalCodeError
+        On a non-zero exit, a FOAM FATAL ERROR in the log, or the timeout: one line with
+        OpenFOAM's message and the log path.
+    """
+    case = Path(case_dir).resolve()
+    env = foam_environment()
+    exe = shutil.which(program, path=env.get("PATH"))
+    if exe is None:
+        raise CouplerError(f"{program}: OpenFOAM program not found on the OpenFOAM PATH; run 'coupler setup'")
+    cmd = [exe, "-case", str(case), *args]
+    if mpi_ranks > 1:
+        mpirun = shutil.which("mpirun", path=env.get("PATH"))
+        if mpirun is None:
+            raise CouplerError("mpirun: not found; install openmpi-bin (a dependency of Debian's openfoam)")
+        mpi = [mpirun, "-np", str(mpi_ranks)]
+        if hasattr(os, "geteuid") and os.geteuid() == 0:
+            mpi.append("--allow-run-as-root")
+        if mpi_ranks > (os.cpu_count() or 1):
+            mpi.append("--oversubscribe")
+        cmd = [*mpi, *cmd, "-parallel"]
+    log = case / (log_name or f"log.{program}")
+    with open(log, "wb") as fh:
+        try:
+            proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=case,
+                                  timeout=timeout, check=False)
+        except subprocess.TimeoutExpired:
+            raise ExternalCodeError(f"{program}: no end after {timeout:g} s in {case} (log: {log})") from None
+    text = log.read_text(errors="replace")
+    message = fatal_error_message(text)
+    if message is not None:
+        raise ExternalCodeError(f"{program}: {message} (log: {log})")
+    if proc.returncode != 0:
+        tail = " | ".join(ln.strip() for ln in text.strip().splitlines()[-3:])
+        raise ExternalCodeError(f"{program}: exit status {proc.returncode} in {case}: {tail} (log: {log})")
+    return log
+
+
+def set_decomposition(case_dir: str | Path, ranks: int) -> None:
+    """Make ``system/decomposeParDict`` split the block mesh into ``ranks`` parts (simple method).
+
+    The parts follow the block's cell counts (from ``system/blockMeshDict``), the largest
+    factor of ``ranks`` going to the axis with the most cells per part.
+    """
+    from coupler.foam.dictionary import read_foam_file, write_foam_file
+
+    system = Path(case_dir) / "system"
+    mesh = read_foam_file(system / "blockMeshDict").body
+    try:
+        shape = [int(v) for v in mesh["blocks"][2]]  # type: ignore[index, call-overload]  # hex (..) (nx ny nz)
+    except (KeyError, IndexError, TypeError, ValueError):
+        raise CouplerError(f"{system / 'blockMeshDict'}: blocks: expected one hex block with cell counts") from None
+    n = [1, 1, 1]
+    remaining, factor, factors = ranks, 2, []
+    while remaining > 1:
+        while remaining % factor == 0:
+            factors.append(factor)
+            remaining //= factor
+        factor += 1
+    for f in sorted(factors, reverse=True):
+        axis = max(range(3), key=lambda a: shape[a] / n[a])
+        n[axis] *= f
+    if any(shape[a] < n[a] for a in range(3)):
+        raise CouplerError(f"ranks: {ranks} MPI ranks cannot split a grid of {shape} cells")
+    path = system / "decomposeParDict"
+    foam = read_foam_file(path)
+    body = foam.body
+    assert isinstance(body, dict)
+    body["numberOfSubdomains"] = ranks
+    body["method"] = "simple"
+    body.setdefault("coeffs", {})["n"] = n
+    write_foam_file(path, foam)
+
+
+def run_solver(
+    case_dir: str | Path,
+    solver: str,
+    ranks: int = 1,
+    *,
+    timeout: float | None = None,
+    reconstruct: bool = True,
+) -> Path:
+    """Run a solver serially or on ``ranks`` MPI ranks; returns the solver's log.
+
+    In parallel the case is decomposed first (``decomposePar -force``, using the case's
+    ``system/decomposeParDict``) and, if ``reconstruct``, the written times are put back
+    together with ``reconstructPar`` so that the serial time folders can be read.
+    """
+    if ranks < 1:
+        raise CouplerError(f"ranks must be >= 1, got {ranks}")
+    if ranks == 1:
+        return run_foam_program(solver, case_dir, timeout=timeout)
+    set_decomposition(case_dir, ranks)
+    run_foam_program("decomposePar", case_dir, ["-force"], timeout=timeout)
+    log = run_foam_program(solver, case_dir, timeout=timeout, mpi_ranks=ranks)
+    if reconstruct:
+        run_foam_program("reconstructPar", case_dir, timeout=timeout)
+    return log
