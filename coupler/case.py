@@ -52,6 +52,8 @@ __all__ = [
     "loads_case",
     "apply_overrides",
     "parse_override",
+    "case_reference",
+    "KEY_DOCS",
 ]
 
 FACES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
@@ -779,3 +781,167 @@ def _dump_toml(data: dict[str, Any], prefix: str = "") -> str:
             for item in value:
                 out += f"\n\n[[{name}]]\n" + _dump_toml(item, prefix=f"{name}.")
     return out.strip() + "\n"
+
+
+# --------------------------------------------------------------------------- reference
+
+#: One line per key (unit first): the README's case-file reference is generated from these.
+KEY_DOCS: dict[str, str] = {
+    "name": "case name (used in run logs and reports)",
+    "description": "free text",
+    "domain": "table, required: the flume box and its uniform grid",
+    "fluids": "table: fluid properties",
+    "fluids.water": "table: water",
+    "fluids.air": "table: air (used with a free surface)",
+    "turbulence": "table: sub-grid turbulence",
+    "boundaries": "table: one entry per face, each defaults to a no-slip wall",
+    "contact": "table: DEM contact law",
+    "time": "table, required: time control",
+    "coupling": "table: backend and exchange",
+    "output": "table: what is written and how often",
+    "domain.lower": "m; lower corner of the box",
+    "domain.upper": "m; upper corner of the box",
+    "domain.cell_size": "m; one number (cubic cells) or [dx, dy, dz]; each box length must be a whole number of cells",
+    "domain.gravity": "m/s2",
+    "fluids.water.density": "kg/m3 (998.2 when [fluids.water] is absent)",
+    "fluids.water.viscosity": "m2/s, kinematic (1.004e-6 when [fluids.water] is absent)",
+    "fluids.air.density": "kg/m3 (1.204 when [fluids.air] is absent)",
+    "fluids.air.viscosity": "m2/s, kinematic (1.516e-5 when [fluids.air] is absent)",
+    "fluid": "table; absent = a DEM-only scene (`[fluid]` with no keys = single-phase defaults)",
+    "fluid.free_surface": "water/air volume-of-fluid on or off",
+    "fluid.water_depth": "m above domain.lower z; initial water level",
+    "fluid.water_region": "{lower, upper} m; initial water box (union with water_depth)",
+    "fluid.initial_velocity": "m/s, initial velocity of the water",
+    "fluid.driving_acceleration": "m/s2, uniform body force per unit mass (drives periodic channels: g sin(slope))",
+    "fluid.pressure_solver": "pressure Poisson solver; auto = FFT for uniform density, else multigrid",
+    "fluid.pressure_tolerance": "relative residual of the pressure solve",
+    "fluid.pressure_max_iterations": "iteration cap of the pressure solve",
+    "fluid.sor_omega": "SOR relaxation factor in (0, 2); absent = the optimal factor of the grid",
+    "fluid.advection": "momentum advection: central (2nd order) or tvd (bounded, high Re)",
+    "fluid.surface_tension": "N/m; 0 = off (negligible at flume scale)",
+    "fluid.max_velocity": "m/s; a speed above it stops the run as a blow-up (outputs kept)",
+    "turbulence.model": "sub-grid model",
+    "turbulence.smagorinsky_constant": "C_s (Deardorff 1970 for channel flow)",
+    "boundaries.<face>": "face = x_min, x_max, y_min, y_max, z_min, z_max; an inline table {type = ..., ...}",
+    "boundaries.<face>.type": "walls: no_slip, free_slip; periodic: both faces of an axis; inflow; outflow; atmosphere",
+    "boundaries.<face>.discharge": "m3/s through the face (inflow)",
+    "boundaries.<face>.hydrograph": "[[t s, Q m3/s], ...] linear in time, held beyond its ends (inflow)",
+    "boundaries.<face>.velocity": "m/s into the domain (inflow)",
+    "boundaries.<face>.depth": "m, water depth at the inlet (inflow with a free surface)",
+    "bed": "table; absent = no bed (the z_min boundary is the floor)",
+    "bed.type": "flat = a wall plane at elevation; grains = a fixed rough layer of spheres",
+    "bed.elevation": "m; z of the bed base (default domain.lower z)",
+    "bed.grain_diameter": "m; diameter of the fixed spheres (type grains)",
+    "bed.layers": "layers of fixed spheres",
+    "bed.arrangement": "hexagonal close packing or random (jittered, seeded)",
+    "bed.seed": "random seed of the fixed layer",
+    "grains": "table; absent = a fluid-only scene",
+    "grains.density": "kg/m3 (classes may override)",
+    "grains.count": "number of grains (or packing_height)",
+    "grains.packing_height": "m; grains for a bed this thick at porosity 0.4 (or count)",
+    "grains.fraction_basis": "class fractions by mass or by number",
+    "grains.seed": "random seed of classes, positions and orientations",
+    "grains.placement": "random (non-overlapping, largest first), lattice, or explicit ([[grains.bodies]])",
+    "grains.region": "{lower, upper} m; where grains are placed (default: the domain above the bed)",
+    "grains.initial_velocity": "m/s",
+    "grains.random_orientation": "uniformly random initial orientations",
+    "grains.classes": "array of tables [[grains.classes]], one per size class",
+    "grains.classes.name": "class name (unique)",
+    "grains.classes.diameter": "m; equivalent-volume diameter",
+    "grains.classes.fraction": "relative fraction (normalised over the classes)",
+    "grains.classes.shape": "thesis (natural gravel, a:b:c = 1:0.75:0.55), sphere, axes, spheres",
+    "grains.classes.axes": "[a, b, c] axis ratios, a >= b >= c (shape axes)",
+    "grains.classes.spheres": "[[x, y, z, r], ...] m, scaled to diameter (shape spheres)",
+    "grains.classes.density": "kg/m3 (default grains.density)",
+    "grains.classes.shape_seed": "seed of the clump generator (default 1000 + class index)",
+    "grains.bodies": "array of tables [[grains.bodies]] for placement explicit",
+    "grains.bodies.class": "class name",
+    "grains.bodies.position": "m; centre of mass",
+    "grains.bodies.velocity": "m/s",
+    "grains.bodies.quaternion": "unit quaternion, scalar first, body-to-world",
+    "grains.bodies.omega": "rad/s, world frame",
+    "contact.model": "hooke = the thesis's linear Voigt model; hertz = Hertz-Mindlin",
+    "contact.normal_stiffness": "N/m (hooke)",
+    "contact.tangential_stiffness": "N/m (hooke); default kn 2(1-nu)/(2-nu)",
+    "contact.youngs_modulus": "Pa (hertz)",
+    "contact.poisson_ratio": "(hertz; and the default kt/kn of hooke)",
+    "contact.restitution": "normal coefficient of restitution; damping zeta = -ln e / sqrt(pi^2 + ln^2 e)",
+    "contact.friction": "Coulomb friction coefficient between grains",
+    "contact.wall_friction": "grain-wall friction (default contact.friction)",
+    "time.end": "s",
+    "time.dt": "s; fixed fluid step (refused above the CFL/viscous limit); absent = adaptive",
+    "time.cfl": "target Courant number of the adaptive step",
+    "time.max_dt": "s; cap of the adaptive step",
+    "time.dem_dt": "s; fixed DEM step (refused above t_c/20); absent = dem_dt_fraction t_c",
+    "time.dem_dt_fraction": "DEM step as a fraction of the contact duration t_c (<= 1/20)",
+    "time.dem_substeps": "DEM sub-steps per fluid step (absent = from the DEM limit)",
+    "coupling.backend": "native (Python + numba) or external (OpenFOAM + LIGGGHTS)",
+    "coupling.interval": "fluid steps per exchange with the DEM",
+    "coupling.transport": "external exchange: socket or file",
+    "coupling.ranks": "MPI ranks of OpenFOAM",
+    "output.interval": "s of simulated time between frames (default time.end/100)",
+    "output.fields": "fluid snapshot fields: alpha_water, velocity, pressure, solid_fraction, nu_t",
+    "output.vtk": "write a VTK series (vtk/*.pvd) besides results.h5",
+    "output.contacts": "store contact pairs and forces per frame",
+}
+
+_TABLE_MODELS: dict[str, type[BaseModel]] = {}
+
+
+def _fields_of(model: type[BaseModel], prefix: str) -> list[tuple[str, Any]]:
+    rows = []
+    for name, info in model.model_fields.items():
+        if name in ("source_text", "source_path"):
+            continue
+        key = info.alias or name
+        path = f"{prefix}{key}"
+        inner = _inner_model(info.annotation)
+        if model is Boundaries:
+            path = f"{prefix}<face>"
+            if rows:
+                continue
+        rows.append((path, info))
+        if inner is not None and inner not in (Box,):
+            rows.extend(_fields_of(inner, path + "."))
+    return rows
+
+
+def _describe_type(info: Any) -> str:
+    text = str(info.annotation)
+    literal = re.findall(r"Literal\[([^\]]*)\]", text)
+    if literal:
+        return "one of " + literal[0].replace("'", "")
+    for word, name in (("tuple[", "list"), ("bool", "bool"), ("int", "int"), ("float", "number"), ("str", "string")):
+        if word in text:
+            return name
+    if "Box" in text:
+        return "table {lower, upper}"
+    return "table"
+
+
+def _describe_default(info: Any) -> str:
+    if info.is_required():
+        return "required"
+    default = info.default
+    if isinstance(default, BaseModel):
+        return "(table defaults)"
+    if default is None:
+        return "absent"
+    if isinstance(default, tuple):
+        return "[" + ", ".join(str(v) for v in default) + "]"
+    if isinstance(default, bool):
+        return "true" if default else "false"
+    if isinstance(default, str):
+        return f'"{default}"'
+    return f"{default:g}" if isinstance(default, float) else str(default)
+
+
+def case_reference() -> str:
+    """The case-file reference as a Markdown table (every key, unit, default, allowed values)."""
+    lines = ["| key | type / allowed | default | meaning (unit) |", "|---|---|---|---|"]
+    for path, info in _fields_of(Case, ""):
+        doc = KEY_DOCS.get(path)
+        if doc is None:
+            raise KeyError(f"case key {path} has no entry in KEY_DOCS")
+        lines.append(f"| `{path}` | {_describe_type(info)} | {_describe_default(info)} | {doc} |")
+    return "\n".join(lines) + "\n"

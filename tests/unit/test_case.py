@@ -139,3 +139,11 @@ def test_new_copies_a_shipped_case(tmp_path, capsys):
     assert (tmp_path / "run1" / "case.toml").read_text() == (CASES / "dam_break.toml").read_text()
     assert main(["new", "no_such_case", str(tmp_path / "run2")]) == 2
     assert "unknown template" in capsys.readouterr().err
+
+
+def test_readme_case_reference_is_in_sync():
+    from coupler.case import case_reference
+
+    readme = (CASES.parent / "README.md").read_text()
+    block = readme.split("<!-- case-reference:start -->\n", 1)[1].split("<!-- case-reference:end -->", 1)[0]
+    assert block == case_reference()
