@@ -1,0 +1,397 @@
+"""ctypes driver of the LIGGGHTS 3.8 shared library (``libliggghts.so.3``), in process.
+
+This is the thin layer over LIGGGHTS's C library interface. It is meant to run inside
+the worker process of :mod:`coupler.liggghts.worker`: any LIGGGHTS error calls
+``MPI_Abort`` and ends the process that loaded the library, so the orchestrator never
+loads it itself.
+
+What it does, and the facts of LIGGGHTS 3.8 it relies on (measured on Debian's build):
+
+* open with ``lammps_open_no_mpi`` and ``-log FILE -screen FILE`` (``-screen none``
+  segfaults); the library is loaded with ``RTLD_GLOBAL``;
+* per-body state through the CFD coupling interface (``fix couple/cfd couple_every 0
+  mpi`` + ``fix couple/cfd/force``): ``data_liggghts_to_of`` (a C++ symbol, called by
+  its mangled name) fills tag-ordered arrays of ``xcm``, ``vcm``, ``angmom``,
+  ``masstotal``, ``inertia`` (principal moments) and ``ex_space``/``ey_space``/``ez_space``
+  (principal axes in the world frame); the angular velocity and the orientation
+  quaternion are not reachable that way and are computed here from them;
+* per-body writes through ``data_of_to_liggghts(..., "vector-multisphere")`` into any
+  vector property of ``fix multisphere`` (``dragforce_cm``, ``hdtorque_cm``, ``xcm``,
+  ``vcm``, ``angmom``, ``fcm``), after registering it as a pull property of
+  the coupling fix (``FixCfdCoupling::add_pull_property``, again by mangled name, on the
+  pointer that ``locate_coupling_fix`` returns);
+* stepping with ``run N pre no post no`` (about 0.8 ms per step for 1000 clumps
+  against 5.5 ms for a plain ``run N``).
+
+A fluid force written with :meth:`LiggghtsLibrary.set_fluid_loads` (with ``dt``) acts
+from the current step on: the first half kick of LIGGGHTS's velocity Verlet step uses
+the body force stored at the last force evaluation, so the half kick of the change of
+the fluid load is added to ``vcm`` and ``angmom`` at once; the step then sees the new
+load over its whole length, as a force applied at the start of the step. (The body
+torque cannot be written directly: the name ``torque`` resolves to the per-atom array.)
+"""
+
+from __future__ import annotations
+
+import ctypes
+import re
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from coupler.errors import ExternalCodeError
+
+__all__ = [
+    "LIBRARY_NAME",
+    "LiggghtsLibrary",
+    "last_error",
+    "omega_from_angular_momentum",
+    "quaternion_from_axes",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Soname of the Debian package ``libliggghts3``.
+LIBRARY_NAME = "libliggghts.so.3"
+
+_DATA_TO_OF = "_Z19data_liggghts_to_ofPKcS0_PvRS1_S0_"
+_DATA_FROM_OF = "_Z19data_of_to_liggghtsPKcS0_PvS1_S0_"
+_LOCATE_FIX = "_Z19locate_coupling_fixPv"
+_ADD_PULL = "_ZN9LAMMPS_NS14FixCfdCoupling17add_pull_propertyEPKcS2_"
+_MAXTAG_MS = "_Z22liggghts_get_maxtag_msPv"
+
+_ERROR_RE = re.compile(r"^(ERROR(?: on proc \d+)?:.*)$")
+
+
+def last_error(*paths: str | Path) -> str | None:
+    """LIGGGHTS's own error message from its screen or log file, as one line.
+
+    Parameters
+    ----------
+    paths : str or Path
+        Files to look in, in order; the first that holds an ``ERROR`` line wins.
+
+    Returns
+    -------
+    str or None
+        The last ``ERROR: ...`` line (source location kept) with any continuation
+        lines joined, or None if no file has one.
+    """
+    for path in paths:
+        try:
+            lines = Path(path).read_text(errors="replace").splitlines()
+        except OSError:
+            continue
+        for k in range(len(lines) - 1, -1, -1):
+            match = _ERROR_RE.match(lines[k].strip())
+            if match:
+                text = [match.group(1)]
+                # multi-line messages continue with indented lines
+                for extra in lines[k + 1 : k + 8]:
+                    if extra.startswith(("   ", " (")):
+                        text.append(extra.strip())
+                    else:
+                        break
+                # the message printed just before "This error is fatal" names the cause
+                if "This error is fatal" in text[0] or "This is fatal" in text[0]:
+                    for prev in reversed(lines[max(0, k - 3) : k]):
+                        if prev.strip():
+                            text.insert(0, prev.strip())
+                            break
+                return " ".join(" ".join(text).split())
+    return None
+
+
+def omega_from_angular_momentum(
+    angmom: FloatArray, ex: FloatArray, ey: FloatArray, ez: FloatArray, inertia: FloatArray
+) -> FloatArray:
+    """World angular velocity (rad/s) of bodies from angular momentum and principal frame.
+
+    Parameters
+    ----------
+    angmom : (N, 3) array
+        Angular momentum in the world frame (kg m2/s).
+    ex, ey, ez : (N, 3) arrays
+        Principal axes in the world frame (unit vectors).
+    inertia : (N, 3) array
+        Principal moments (kg m2) along ex, ey, ez.
+
+    Notes
+    -----
+    omega = sum_k (L . e_k / I_k) e_k, the inverse of L = R I* R^T omega with the body
+    inertia I* diagonal (thesis Eq. (A.3.148) frame); LIGGGHTS's own
+    ``angmom_to_omega``. A zero moment gives a zero component.
+    """
+    omega = np.zeros_like(angmom)
+    for axis, moment in zip((ex, ey, ez), inertia.T, strict=True):
+        projection = np.einsum("ij,ij->i", angmom, axis)
+        safe = np.where(moment > 0.0, moment, 1.0)
+        omega += np.where(moment > 0.0, projection / safe, 0.0)[:, None] * axis
+    return omega
+
+
+def quaternion_from_axes(ex: FloatArray, ey: FloatArray, ez: FloatArray) -> FloatArray:
+    """Unit quaternions (scalar first, body to world) of rotation matrices [ex ey ez].
+
+    Parameters
+    ----------
+    ex, ey, ez : (N, 3) arrays
+        Columns of the body-to-world rotation matrix (the body axes in the world frame).
+
+    Returns
+    -------
+    (N, 4) array
+        q = (w, x, y, z) with w >= 0 (q and -q are the same rotation).
+
+    Notes
+    -----
+    Shepperd's method: the largest of 1 + tr R, 1 + 2 R_kk - tr R picks the stable branch.
+    """
+    rot = np.stack([ex, ey, ez], axis=2)  # (N, 3, 3), columns are the axes
+    n = rot.shape[0]
+    q = np.zeros((n, 4))
+    trace = np.trace(rot, axis1=1, axis2=2)
+    for i in range(n):
+        r = rot[i]
+        t = trace[i]
+        options = [t, r[0, 0], r[1, 1], r[2, 2]]
+        k = int(np.argmax(options))
+        if k == 0:
+            s = 2.0 * np.sqrt(1.0 + t)
+            q[i] = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+        elif k == 1:
+            s = 2.0 * np.sqrt(1.0 + 2.0 * r[0, 0] - t)
+            q[i] = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+        elif k == 2:
+            s = 2.0 * np.sqrt(1.0 + 2.0 * r[1, 1] - t)
+            q[i] = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+        else:
+            s = 2.0 * np.sqrt(1.0 + 2.0 * r[2, 2] - t)
+            q[i] = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 0] < 0.0] *= -1.0
+    return q
+
+
+class LiggghtsLibrary:
+    """One LIGGGHTS instance in this process (serial, no MPI).
+
+    Parameters
+    ----------
+    log_path, screen_path : str or Path
+        LIGGGHTS's log file and the file its screen output goes to.
+    library : str
+        Shared library to load (default :data:`LIBRARY_NAME`).
+
+    Notes
+    -----
+    Any LIGGGHTS error aborts this process (``MPI_Abort``); run it in
+    :class:`coupler.liggghts.worker.LiggghtsWorker`, which survives that and reports
+    :func:`last_error`.
+    """
+
+    def __init__(self, log_path: str | Path, screen_path: str | Path, library: str = LIBRARY_NAME) -> None:
+        try:
+            self._lib = ctypes.CDLL(library, mode=ctypes.RTLD_GLOBAL)
+        except OSError as exc:
+            raise ExternalCodeError(
+                f"LIGGGHTS: cannot load {library} ({exc}); install the Debian packages liggghts libliggghts-dev"
+            ) from None
+        lib = self._lib
+        lib.lammps_open_no_mpi.argtypes = [
+            ctypes.c_int,
+            ctypes.POINTER(ctypes.c_char_p),
+            ctypes.POINTER(ctypes.c_void_p),
+        ]
+        lib.lammps_open_no_mpi.restype = None
+        lib.lammps_command.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        lib.lammps_command.restype = ctypes.c_char_p
+        lib.lammps_file.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        lib.lammps_file.restype = None
+        lib.lammps_close.argtypes = [ctypes.c_void_p]
+        lib.lammps_close.restype = None
+        lib.lammps_get_natoms.argtypes = [ctypes.c_void_p]
+        lib.lammps_get_natoms.restype = ctypes.c_int
+        self._to_of = getattr(lib, _DATA_TO_OF)
+        self._to_of.argtypes = [
+            ctypes.c_char_p,
+            ctypes.c_char_p,
+            ctypes.c_void_p,
+            ctypes.POINTER(ctypes.c_void_p),
+            ctypes.c_char_p,
+        ]
+        self._to_of.restype = None
+        self._from_of = getattr(lib, _DATA_FROM_OF)
+        self._from_of.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_char_p]
+        self._from_of.restype = None
+        self._locate = getattr(lib, _LOCATE_FIX)
+        self._locate.argtypes = [ctypes.c_void_p]
+        self._locate.restype = ctypes.c_void_p
+        self._add_pull = getattr(lib, _ADD_PULL)
+        self._add_pull.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_char_p]
+        self._add_pull.restype = None
+        self._maxtag_ms = getattr(lib, _MAXTAG_MS)
+        self._maxtag_ms.argtypes = [ctypes.c_void_p]
+        self._maxtag_ms.restype = ctypes.c_int
+
+        self.log_path = str(log_path)
+        self.screen_path = str(screen_path)
+        args = [b"liggghts", b"-log", self.log_path.encode(), b"-screen", self.screen_path.encode()]
+        argv = (ctypes.c_char_p * len(args))(*args)
+        self._handle = ctypes.c_void_p()
+        lib.lammps_open_no_mpi(len(args), argv, ctypes.byref(self._handle))
+        if not self._handle.value:
+            raise ExternalCodeError(f"LIGGGHTS: lammps_open_no_mpi failed (log: {self.log_path})")
+        self._registered: set[str] = set()
+        self._fluid_force: FloatArray | None = None
+        self._fluid_torque: FloatArray | None = None
+
+    # ------------------------------------------------------------------ commands
+    def command(self, line: str) -> None:
+        """Execute one LIGGGHTS command (an error aborts the process)."""
+        self._lib.lammps_command(self._handle, line.encode())
+
+    def commands(self, text: str) -> None:
+        """Execute each non-empty, non-comment line of ``text``."""
+        for raw in text.splitlines():
+            line = raw.split("#", 1)[0].strip()
+            if line:
+                self.command(line)
+
+    def file(self, path: str | Path) -> None:
+        """Execute an input script file."""
+        self._lib.lammps_file(self._handle, str(path).encode())
+
+    def run(self, n_steps: int, setup: bool = False) -> None:
+        """Advance ``n_steps`` DEM steps; ``setup`` for the first run (full ``run N``)."""
+        if n_steps < 1:
+            return
+        self.command(f"run {int(n_steps)}" if setup else f"run {int(n_steps)} pre no post no")
+
+    @property
+    def n_atoms(self) -> int:
+        """Number of spheres."""
+        return int(self._lib.lammps_get_natoms(self._handle))
+
+    @property
+    def n_bodies(self) -> int:
+        """Number of multisphere bodies (the largest body tag)."""
+        return int(self._maxtag_ms(self._handle))
+
+    # ------------------------------------------------------------------ per-body data
+    def _push(self, name: str, width: int, n: int) -> FloatArray:
+        buffer = np.zeros((max(n, 1), width))
+        rows = (ctypes.POINTER(ctypes.c_double) * 1)(buffer.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        pointer = ctypes.c_void_p(ctypes.addressof(rows))
+        kind = b"vector-multisphere" if width == 3 else b"scalar-multisphere"
+        self._to_of(name.encode(), kind, self._handle, ctypes.byref(pointer), b"double")
+        return buffer[:n]
+
+    def _pull(self, name: str, values: npt.ArrayLike) -> None:
+        data = np.ascontiguousarray(values, dtype=np.float64)
+        if data.ndim != 2 or data.shape[1] != 3:
+            raise ValueError(f"{name}: expected an (N, 3) array, got shape {data.shape}")
+        fix = self._locate(self._handle)
+        if not fix:
+            raise ExternalCodeError("LIGGGHTS: no fix couple/cfd defined (needed for per-body writes)")
+        if name not in self._registered:
+            self._add_pull(fix, name.encode(), b"vector-multisphere")
+            self._registered.add(name)
+        rows = (ctypes.POINTER(ctypes.c_double) * 1)(data.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        self._from_of(name.encode(), b"vector-multisphere", self._handle, ctypes.cast(rows, ctypes.c_void_p), b"double")
+
+    def body_vector(self, name: str) -> FloatArray:
+        """A per-body vector of ``fix multisphere`` in tag order, (N, 3)."""
+        return self._push(name, 3, self.n_bodies)
+
+    def state(self) -> dict[str, FloatArray]:
+        """Per-body state in tag order (world frame, SI).
+
+        Returns
+        -------
+        dict
+            ``position`` (N, 3) centre of mass (m), ``velocity`` (m/s), ``omega``
+            (rad/s), ``angular_momentum`` (kg m2/s), ``quaternion`` (N, 4, scalar first,
+            body to world, w >= 0), ``mass`` (N,) kg, ``inertia`` (N, 3) principal
+            moments (kg m2), ``axes`` (N, 3, 3) principal axes as columns.
+        """
+        n = self.n_bodies
+        position = self._push("xcm", 3, n)
+        velocity = self._push("vcm", 3, n)
+        angmom = self._push("angmom", 3, n)
+        inertia = self._push("inertia", 3, n)
+        mass = self._push("masstotal", 1, n)[:, 0]
+        ex = self._push("ex_space", 3, n)
+        ey = self._push("ey_space", 3, n)
+        ez = self._push("ez_space", 3, n)
+        return {
+            "position": position,
+            "velocity": velocity,
+            "angular_momentum": angmom,
+            "omega": omega_from_angular_momentum(angmom, ex, ey, ez, inertia),
+            "quaternion": quaternion_from_axes(ex, ey, ez),
+            "mass": mass,
+            "inertia": inertia,
+            "axes": np.stack([ex, ey, ez], axis=2),
+        }
+
+    def motion(self) -> dict[str, FloatArray]:
+        """The cheap part of :meth:`state`: position, velocity, angular momentum (tag order)."""
+        n = self.n_bodies
+        return {
+            "position": self._push("xcm", 3, n),
+            "velocity": self._push("vcm", 3, n),
+            "angular_momentum": self._push("angmom", 3, n),
+        }
+
+    def set_motion(
+        self,
+        position: npt.ArrayLike | None = None,
+        velocity: npt.ArrayLike | None = None,
+        angular_momentum: npt.ArrayLike | None = None,
+    ) -> None:
+        """Overwrite centres of mass (m), velocities (m/s), angular momenta (kg m2/s), tag order.
+
+        The spheres follow the body at the next step (LIGGGHTS rebuilds them from the pose).
+        """
+        if position is not None:
+            self._pull("xcm", position)
+        if velocity is not None:
+            self._pull("vcm", velocity)
+        if angular_momentum is not None:
+            self._pull("angmom", angular_momentum)
+
+    def set_fluid_loads(self, force: npt.ArrayLike, torque: npt.ArrayLike, dt: float | None = None) -> None:
+        """Set the fluid force (N) and torque (N m) on every body, tag order, (N, 3) each.
+
+        Parameters
+        ----------
+        force, torque : (N, 3) arrays
+            The loads; they persist until the next call.
+        dt : float, optional
+            The DEM step (s). If given, the loads act from the coming step on: the first
+            half kick of the next velocity Verlet step uses the force stored at the last
+            force evaluation, so the half kick of the change, 0.5 dt dF / m on ``vcm`` and
+            0.5 dt dT on ``angmom``, is added now. Without it the new loads enter at the
+            next force evaluation (half a step later).
+        """
+        n = self.n_bodies
+        force = np.ascontiguousarray(force, dtype=np.float64).reshape(n, 3)
+        torque = np.ascontiguousarray(torque, dtype=np.float64).reshape(n, 3)
+        old_force = self._fluid_force if self._fluid_force is not None else np.zeros((n, 3))
+        old_torque = self._fluid_torque if self._fluid_torque is not None else np.zeros((n, 3))
+        self._pull("dragforce_cm", force)
+        self._pull("hdtorque_cm", torque)
+        if dt is not None and old_force.shape == force.shape:
+            mass = self._push("masstotal", 1, n)[:, 0]
+            self._pull("vcm", self._push("vcm", 3, n) + 0.5 * dt * (force - old_force) / mass[:, None])
+            self._pull("angmom", self._push("angmom", 3, n) + 0.5 * dt * (torque - old_torque))
+        self._fluid_force = force.copy()
+        self._fluid_torque = torque.copy()
+
+    def close(self) -> None:
+        """Close the instance (flushes the log)."""
+        if self._handle.value:
+            self._lib.lammps_close(self._handle)
+            self._handle = ctypes.c_void_p()

@@ -1,0 +1,261 @@
+"""DEM-only runs on LIGGGHTS (``backend = "external"`` without a fluid) and a throughput probe.
+
+:func:`run_liggghts` is what ``coupler run CASE`` calls for an external DEM-only scene:
+it writes the LIGGGHTS input, starts the worker, advances frame by frame and writes
+``results.h5`` in the same layout as the native path (through :mod:`coupler.results`),
+plus a VTK series of the spheres. :func:`run_liggghts_steps` times the stepping alone
+(for ``benchmarks/dem_throughput.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from coupler.case import FACES, Case
+from coupler.errors import CaseError
+from coupler.liggghts.session import _rotation
+from coupler.liggghts.worker import LiggghtsWorker
+from coupler.liggghts.writer import LiggghtsInput, dem_time_step, write_input
+from coupler.placement import InitialBodies, initial_bodies
+from coupler.results import BodiesMeta, PvdSeries, ResultsWriter, write_spheres_vtp
+
+__all__ = ["open_session", "run_liggghts", "run_liggghts_steps", "settled_height", "sphere_centres"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def open_session(
+    case: Case,
+    work_dir: str | Path,
+    bodies: InitialBodies | None = None,
+    dt: float | None = None,
+    mass_properties: str = "exact",
+    thermo_every: int = 1000,
+) -> tuple[LiggghtsWorker, LiggghtsInput]:
+    """Write the input into ``work_dir`` and start a worker with the scene's bodies inserted.
+
+    Returns
+    -------
+    (LiggghtsWorker, LiggghtsInput)
+        The worker (call ``advance``, ``state``, ``set_fluid_loads``, ``close``) and the input.
+    """
+    work = Path(work_dir)
+    inp = write_input(case, work, bodies=bodies, dt=dt, mass_properties=mass_properties, thermo_every=thermo_every)
+    b = inp.bodies
+    moments = np.array([g.principal_moments for g in b.templates])[b.class_index] if b.count else np.zeros((0, 3))
+    worker = LiggghtsWorker(
+        str(inp.script),
+        log_path=str(work / "log.liggghts"),
+        screen_path=str(work / "screen.liggghts"),
+        position=b.position,
+        velocity=b.velocity,
+        omega=b.omega,
+        quaternion=b.quaternion,
+        principal_moments=moments,
+        n_fixed_bodies=inp.n_fixed_bodies,
+        dt=inp.dt,
+    )
+    return worker, inp
+
+
+def sphere_centres(
+    bodies: InitialBodies, position: FloatArray, quaternion: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """World centres (M, 3) and radii (M,) of every sphere, rebuilt from the body poses.
+
+    Notes
+    -----
+    r_i = r_G + R(q) r_i* (thesis Eqs. (A.3.193)-(A.3.194)).
+    """
+    if bodies.count == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    rot = _rotation(np.asarray(quaternion, dtype=np.float64))
+    centres, radii = [], []
+    for i, c in enumerate(bodies.class_index):
+        body = bodies.templates[int(c)].spheres_body
+        centres.append(position[i] + body.centres @ rot[i].T)
+        radii.append(body.radii)
+    return np.vstack(centres), np.concatenate(radii)
+
+
+def settled_height(position: npt.ArrayLike, fraction: float = 0.1) -> float:
+    """Mean z (m) of the highest ``fraction`` of the bodies' centres (the settled bed height)."""
+    z = np.sort(np.asarray(position, dtype=np.float64)[:, 2])
+    k = max(1, int(round(fraction * len(z))))
+    return float(z[-k:].mean())
+
+
+def _open_faces(case: Case) -> list[tuple[int, int, float]]:
+    """(axis, side, value) of faces that grains leave through (outflow, atmosphere)."""
+    out = []
+    for face in FACES:
+        boundary = case.boundaries.face(face)
+        if boundary.type in ("outflow", "atmosphere"):
+            axis = "xyz".index(face[0])
+            side = -1 if face.endswith("min") else 1
+            value = case.domain.lower[axis] if side < 0 else case.domain.upper[axis]
+            out.append((axis, side, value))
+    return out
+
+
+def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
+    """Run an external DEM-only scene on LIGGGHTS into ``out_dir``.
+
+    Writes ``out_dir/results.h5`` (layout of :mod:`coupler.results`: poses, velocities,
+    angular velocities, contact force per body, exit times), ``out_dir/vtk/grains.pvd``
+    when ``output.vtk``, and keeps LIGGGHTS's input, log and screen files in
+    ``out_dir/liggghts/``.
+
+    Parameters
+    ----------
+    case : Case
+        A scene with grains and no fluid, ``coupling.backend = "external"``.
+    out_dir : str or Path
+        The run folder (created by the runner).
+
+    Returns
+    -------
+    dict
+        ``bodies``, ``frames``, ``dem_dt_s``, ``steps``, ``ms_per_step``, ``settled_height_m``,
+        ``exited``.
+
+    Raises
+    ------
+    CaseError
+        A scene with a fluid or without grains.
+    ExternalCodeError
+        LIGGGHTS failed; the message is its own error line.
+    """
+    if case.fluid is not None:
+        raise CaseError(f"{case.source_path}: fluid: run_liggghts runs DEM-only scenes (the coupled loop runs fluids)")
+    if case.grains is None:
+        raise CaseError(f"{case.source_path}: grains: a DEM-only scene needs [grains]")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    bodies = initial_bodies(case)
+    interval = case.output_interval
+    dt_max = dem_time_step(case, bodies.templates)
+    steps_per_frame = max(1, math.ceil(interval / dt_max * (1.0 - 1e-12)))
+    dt = interval / steps_per_frame
+    n_frames = max(1, int(round(case.time.end / interval)))
+    gravity = np.asarray(case.domain.gravity, dtype=np.float64)
+    masses = bodies.mass
+    open_faces = _open_faces(case)
+    meta = BodiesMeta(diameter=bodies.diameter, class_index=bodies.class_index, class_names=bodies.class_names,
+                      mass=masses)
+    vtk_dir = out / "vtk"
+    pvd = None
+    if case.output.vtk:
+        vtk_dir.mkdir(exist_ok=True)
+        pvd = PvdSeries(vtk_dir / "grains.pvd")
+    exited = np.zeros(bodies.count, dtype=bool)
+    frozen: dict[str, FloatArray] = {}
+    fluid_force = np.zeros((bodies.count, 3))
+    worker, _ = open_session(case, out / "liggghts", bodies=bodies, dt=dt)
+    started = time.perf_counter()
+    try:
+        with ResultsWriter(out / "results.h5", backend="external:liggghts", case_toml=case.source_text,
+                           bodies=meta, contacts=False, attrs={"dem_dt": dt}) as writer:
+
+            def frame(k: int) -> dict[str, FloatArray]:
+                state = worker.call("state")
+                total = worker.call("total_force")
+                contact = total - masses[:, None] * gravity[None, :] - fluid_force
+                t = k * interval
+                newly = np.zeros(bodies.count, dtype=bool)
+                for axis, side, value in open_faces:
+                    newly |= (side * (state["position"][:, axis] - value) > 0.0) & ~exited
+                if newly.any():
+                    writer.mark_exit(np.flatnonzero(newly), t)
+                    exited[newly] = True
+                    for name in ("position", "quaternion", "velocity", "omega"):
+                        frozen.setdefault(name, state[name].copy())[newly] = state[name][newly]
+                series = {name: state[name].copy() for name in ("position", "quaternion", "velocity", "omega")}
+                for name, values in frozen.items():
+                    series[name][exited] = values[exited]
+                contact[exited] = 0.0
+                writer.write_frame(t, contact_force=contact, **series)
+                if pvd is not None:
+                    centres, radii = sphere_centres(bodies, series["position"], series["quaternion"])
+                    owner = np.repeat(np.arange(bodies.count), [len(bodies.templates[int(c)].radii)
+                                                               for c in bodies.class_index])
+                    path = write_spheres_vtp(vtk_dir / f"grains_{k:05d}.vtp", centres, radii,
+                                             {"body": owner.astype(np.float64), "class": bodies.class_index[owner]})
+                    pvd.add(t, path)
+                return {"newly": newly, **state}
+
+            last = frame(0)
+            for k in range(1, n_frames + 1):
+                if last["newly"].any():
+                    # a body that left is parked: its weight is cancelled and it is stopped
+                    fluid_force[exited] = -masses[exited, None] * gravity[None, :]
+                    worker.call("set_fluid_loads", fluid_force, np.zeros((bodies.count, 3)))
+                    worker.call("stop", np.flatnonzero(last["newly"]))
+                worker.call("advance", steps_per_frame)
+                last = frame(k)
+        wall = time.perf_counter() - started
+        final = last["position"][~exited] if (~exited).any() else last["position"]
+        return {
+            "backend": "external:liggghts",
+            "bodies": int(bodies.count),
+            "frames": n_frames + 1,
+            "dem_dt_s": dt,
+            "steps": n_frames * steps_per_frame,
+            "ms_per_step": 1e3 * wall / max(1, n_frames * steps_per_frame),
+            "settled_height_m": settled_height(final) if bodies.count else float("nan"),
+            "exited": int(exited.sum()),
+        }
+    finally:
+        worker.close()
+
+
+def run_liggghts_steps(case: Case, n_steps: int, work_dir: str | Path | None = None) -> dict[str, float]:
+    """Time ``n_steps`` LIGGGHTS steps of a scene (setup and insertion not counted).
+
+    Parameters
+    ----------
+    case : Case
+        A scene with grains (the fluid, if any, is ignored).
+    n_steps : int
+        DEM steps to time.
+    work_dir : str or Path, optional
+        Where to keep the input and log (default: a temporary folder, removed after).
+
+    Returns
+    -------
+    dict
+        ``sphere_steps_per_s``, ``steps_per_s``, ``n_spheres``, ``n_bodies``, ``wall_s``, ``dt_s``.
+    """
+    if case.grains is None:
+        raise CaseError(f"{case.source_path}: grains: nothing to step")
+
+    def measure(folder: Path) -> dict[str, float]:
+        worker, inp = open_session(case.model_copy(update={"fluid": None}), folder, thermo_every=max(1, n_steps))
+        try:
+            worker.call("advance", 1)
+            t0 = time.perf_counter()
+            worker.call("advance", int(n_steps))
+            wall = time.perf_counter() - t0
+        finally:
+            worker.close()
+        n_spheres = sum(len(inp.bodies.templates[int(c)].radii) for c in inp.bodies.class_index)
+        return {
+            "sphere_steps_per_s": n_spheres * n_steps / wall,
+            "steps_per_s": n_steps / wall,
+            "n_spheres": float(n_spheres),
+            "n_bodies": float(inp.bodies.count),
+            "wall_s": wall,
+            "dt_s": inp.dt,
+        }
+
+    if work_dir is not None:
+        return measure(Path(work_dir))
+    with tempfile.TemporaryDirectory(prefix="liggghts_steps_") as tmp:
+        return measure(Path(tmp))

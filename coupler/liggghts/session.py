@@ -1,0 +1,167 @@
+"""A LIGGGHTS DEM scene driven step by step: the participant that runs inside the worker.
+
+:class:`LiggghtsSession` loads a script written by :func:`coupler.liggghts.writer.write_input`,
+inserts the bodies, sets their exact initial state and then advances, reads and writes
+per-body quantities in the order of :class:`coupler.placement.InitialBodies` (our
+body index, not LIGGGHTS's tags; the map is checked once after insertion).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from coupler.errors import ExternalCodeError
+from coupler.liggghts.library import LIBRARY_NAME, LiggghtsLibrary
+
+__all__ = ["LiggghtsSession", "angular_momentum"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _rotation(q: FloatArray) -> FloatArray:
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
+        ],
+        axis=1,
+    )
+
+
+def angular_momentum(quaternion: FloatArray, principal_moments: FloatArray, omega: FloatArray) -> FloatArray:
+    """World angular momentum L = R I* R^T omega (kg m2/s) of bodies.
+
+    Parameters
+    ----------
+    quaternion : (N, 4) array
+        Body-to-world unit quaternions, scalar first.
+    principal_moments : (N, 3) array
+        Body-frame diagonal inertia (kg m2).
+    omega : (N, 3) array
+        World angular velocity (rad/s).
+    """
+    rot = _rotation(np.asarray(quaternion, dtype=np.float64))
+    body = np.einsum("nji,nj->ni", rot, omega)  # R^T omega
+    return np.einsum("nij,nj->ni", rot, principal_moments * body)
+
+
+class LiggghtsSession:
+    """One DEM scene in LIGGGHTS, advanced step by step.
+
+    Parameters
+    ----------
+    script : str or Path
+        Input script (``in.clumps``).
+    log_path, screen_path : str or Path
+        LIGGGHTS log and screen files.
+    position, velocity, omega : (N, 3) arrays
+        Initial centre of mass (m), velocity (m/s), angular velocity (rad/s) of the
+        moving bodies, in our order (= insertion order).
+    quaternion : (N, 4) array
+        Initial orientation (scalar first, body to world).
+    principal_moments : (N, 3) array
+        Body inertia (kg m2), used for the initial angular momentum.
+    n_fixed_bodies : int
+        Bodies inserted after the grains that never move (a fixed rough bed).
+    dt : float
+        DEM step (s).
+    position_tolerance : float
+        Largest allowed distance (m) between a LIGGGHTS body after insertion and ours.
+    """
+
+    def __init__(
+        self,
+        script: str | Path,
+        log_path: str | Path,
+        screen_path: str | Path,
+        position: npt.ArrayLike,
+        velocity: npt.ArrayLike,
+        omega: npt.ArrayLike,
+        quaternion: npt.ArrayLike,
+        principal_moments: npt.ArrayLike,
+        n_fixed_bodies: int,
+        dt: float,
+        position_tolerance: float = 1.0e-9,
+        library: str = LIBRARY_NAME,
+    ) -> None:
+        self.dt = float(dt)
+        self.steps = 0
+        self.n = len(np.asarray(position))
+        self.n_fixed = int(n_fixed_bodies)
+        self.lib = LiggghtsLibrary(log_path, screen_path, library=library)
+        self.lib.file(script)
+        self.lib.run(1, setup=True)
+        total = self.lib.n_bodies
+        if total != self.n + self.n_fixed:
+            raise ExternalCodeError(
+                f"LIGGGHTS: inserted {total} bodies, expected {self.n + self.n_fixed} (log: {log_path})"
+            )
+        start = np.asarray(position, dtype=np.float64)
+        got = self.lib.body_vector("xcm")
+        gap = float(np.abs(got[: self.n] - start).max()) if self.n else 0.0
+        if gap > position_tolerance:
+            raise ExternalCodeError(
+                f"LIGGGHTS: bodies were not inserted in order at their positions (largest gap {gap:.3g} m)"
+            )
+        self._fixed_state = got[self.n :].copy()
+        lmom = angular_momentum(np.asarray(quaternion, float), np.asarray(principal_moments, float),
+                                np.asarray(omega, float))
+        zeros = np.zeros((self.n_fixed, 3))
+        self.lib.set_motion(
+            position=np.vstack([start, got[self.n :]]),
+            velocity=np.vstack([np.asarray(velocity, np.float64), zeros]),
+            angular_momentum=np.vstack([lmom, zeros]),
+        )
+        self._force = np.zeros((self.n + self.n_fixed, 3))
+        self._torque = np.zeros((self.n + self.n_fixed, 3))
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s) since the initial state."""
+        return self.steps * self.dt
+
+    def advance(self, n_steps: int) -> float:
+        """Advance ``n_steps`` DEM steps; returns the new time (s)."""
+        self.lib.run(int(n_steps))
+        self.steps += int(n_steps)
+        return self.time
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Per-body state of the moving bodies in our order (see ``LiggghtsLibrary.state``)."""
+        full = self.lib.state()
+        return {k: v[: self.n] for k, v in full.items()}
+
+    def motion(self) -> dict[str, np.ndarray]:
+        """Position, velocity and angular momentum of the moving bodies."""
+        full = self.lib.motion()
+        return {k: v[: self.n] for k, v in full.items()}
+
+    def total_force(self) -> np.ndarray:
+        """Total force (N) on each moving body at the last force evaluation (contacts, gravity, fluid)."""
+        return self.lib.body_vector("fcm")[: self.n]
+
+    def set_fluid_loads(self, force: npt.ArrayLike, torque: npt.ArrayLike) -> None:
+        """Fluid force (N) and torque (N m) on each moving body, (N, 3), acting from now on."""
+        self._force[: self.n] = np.asarray(force, dtype=np.float64).reshape(self.n, 3)
+        self._torque[: self.n] = np.asarray(torque, dtype=np.float64).reshape(self.n, 3)
+        self.lib.set_fluid_loads(self._force, self._torque, dt=self.dt)
+
+    def stop(self, bodies: npt.ArrayLike) -> None:
+        """Set the velocity and angular momentum of the given bodies (our indices) to zero."""
+        index = np.atleast_1d(np.asarray(bodies, dtype=np.int64))
+        full = self.lib.motion()
+        full["velocity"][index] = 0.0
+        full["angular_momentum"][index] = 0.0
+        self.lib.set_motion(velocity=full["velocity"], angular_momentum=full["angular_momentum"])
+
+    def command(self, line: str) -> None:
+        """Pass one LIGGGHTS command through (diagnostics and tests)."""
+        self.lib.command(line)
+
+    def close(self) -> None:
+        self.lib.close()
