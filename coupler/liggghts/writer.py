@@ -33,6 +33,7 @@ The script is ``liggghts_templates/in.clumps`` filled with pieces built here:
 from __future__ import annotations
 
 import math
+import os
 import string
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +58,8 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Folder of the LIGGGHTS input templates (the repository's ``liggghts_templates/``).
+#: Folder of the LIGGGHTS input templates (the repository's ``liggghts_templates/``);
+#: the environment variable ``COUPLER_LIGGGHTS_TEMPLATES`` names another folder.
 TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "liggghts_templates"
 
 #: LIGGGHTS wants seeds that are primes above 10000.
@@ -434,7 +436,7 @@ def write_input(
         "insertions": "\n".join(insertion_lines),
         "thermo": str(int(thermo_every)),
     }
-    template_path = TEMPLATE_DIR / "in.clumps"
+    template_path = Path(os.environ.get("COUPLER_LIGGGHTS_TEMPLATES", TEMPLATE_DIR)) / "in.clumps"
     try:
         template = string.Template(template_path.read_text())
     except OSError as exc:
