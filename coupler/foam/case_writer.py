@@ -43,6 +43,7 @@ from coupler.foam.runner import set_decomposition
 __all__ = [
     "TEMPLATES",
     "FoamCase",
+    "bed_cells",
     "box_overlap_fraction",
     "initial_water_fraction",
     "inlet_wet_fraction",
@@ -83,6 +84,11 @@ class FoamCase:
         MPI ranks the case is decomposed for (1 = serial).
     patches
         Case face -> OpenFOAM patch type.
+    bed_cells
+        Cells of the box grid (OpenFOAM order) that the fixed bed fills, removed from the mesh
+        (None without a bed).
+    mesh_steps
+        OpenFOAM programs (name, arguments) that build the mesh, in order.
     """
 
     path: Path
@@ -92,6 +98,17 @@ class FoamCase:
     pressure: str
     ranks: int
     patches: dict[str, str]
+    bed_cells: npt.NDArray[np.int64] | None = None
+    mesh_steps: tuple[tuple[str, tuple[str, ...]], ...] = (("blockMesh", ()),)
+
+    @property
+    def fluid_cells(self) -> npt.NDArray[np.int64]:
+        """Cells of the box grid (OpenFOAM order) that the OpenFOAM mesh keeps, ascending."""
+        if self.bed_cells is None:
+            return np.arange(self.grid.n_cells, dtype=np.int64)
+        keep = np.ones(self.grid.n_cells, dtype=bool)
+        keep[self.bed_cells] = False
+        return np.flatnonzero(keep).astype(np.int64)
 
     @property
     def free_surface(self) -> bool:
@@ -208,8 +225,12 @@ def _flow_rate_function(face: str, case: Case) -> tuple[Any, ...]:
     return ("table", [[float(t), float(q)] for t, q in b.hydrograph])
 
 
-def _boundary_conditions(case: Case, grid: BoxGrid, solver: str) -> dict[str, dict[str, dict[str, Any]]]:
-    """Field name -> patch -> boundary dictionary."""
+def _boundary_conditions(
+    case: Case, grid: BoxGrid, solver: str, bed: npt.NDArray[np.int64]
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """Field name -> patch -> boundary dictionary (no inflow into the cells of the fixed bed)."""
+    in_bed = np.zeros(grid.n_cells, dtype=bool)
+    in_bed[bed] = True
     interfoam = solver == "interFoam"
     pname = "p_rgh" if interfoam else "p"
     types = {f: case.boundaries.face(f).type for f in FACES}
@@ -236,11 +257,13 @@ def _boundary_conditions(case: Case, grid: BoxGrid, solver: str) -> dict[str, di
         elif kind == "inflow":
             b = case.boundaries.face(face)
             wet = inlet_wet_fraction(case, grid, face, b.depth if interfoam else None)
+            open_face = ~in_bed[grid.face_cells(face)]
             p = dict(wall_p)
             if interfoam:
                 alpha = {"type": "fixedValue", "value": wet}
             if b.velocity is not None:
-                U = {"type": "fixedValue", "value": wet[:, None] * (b.velocity * grid.inward_normal(face))}
+                inflow = (wet * open_face)[:, None] * (b.velocity * grid.inward_normal(face))
+                U = {"type": "fixedValue", "value": inflow}
             elif interfoam:
                 U = {"type": "variableHeightFlowRateInletVelocity", "flowRate": _flow_rate_function(face, case),
                      "alpha": "alpha.water", "value": zero_vec}
@@ -279,12 +302,67 @@ def _check_supported(case: Case, solver: str) -> None:
         raise CaseError(
             f"{src}: fluid.driving_acceleration: stock interFoam has no density-weighted body force and a "
             "tilted gravity is not periodic in p_rgh; use inflow/outflow faces or the native backend")
-    if case.bed is not None and (case.bed.type != "flat" or (
-            case.bed.elevation is not None and case.bed.elevation > case.domain.lower[2])):
-        raise CaseError(f"{src}: bed: a fluid-only OpenFOAM run has no solid cells; a grain bed or a flat bed "
-                        "above the domain floor needs the coupled run (coupling plugin)")
     if fluid.surface_tension > 0 and solver != "interFoam":
         raise CaseError(f"{src}: fluid.surface_tension: needs a free surface (interFoam)")
+
+
+def bed_cells(case: Case, grid: BoxGrid, samples: int = 3) -> npt.NDArray[np.int64]:
+    """Cells (OpenFOAM order) that the fixed bed fills at least half.
+
+    A flat bed fills the cells below ``bed.elevation``; a grain bed the cells of which at
+    least half of ``samples**3`` sub-cell points lie inside the union of the fixed spheres
+    (:func:`coupler.placement.fixed_bed_spheres`). Without a bed: no cells.
+    """
+    bed = case.bed
+    if bed is None:
+        return np.zeros(0, dtype=np.int64)
+    centres = grid.cell_centres()
+    if bed.type == "flat":
+        z0 = case.domain.lower[2] if bed.elevation is None else bed.elevation
+        return np.flatnonzero(centres[:, 2] < z0).astype(np.int64)
+    from scipy.spatial import cKDTree
+
+    from coupler.placement import fixed_bed_spheres
+
+    sphere_c, sphere_r = fixed_bed_spheres(case)
+    if len(sphere_r) == 0:
+        return np.zeros(0, dtype=np.int64)
+    r_max = float(np.max(sphere_r))
+    top = float(np.max(sphere_c[:, 2] + sphere_r))
+    near = np.flatnonzero(centres[:, 2] - 0.5 * grid.spacing[2] < top)
+    offsets = (np.arange(samples) + 0.5) / samples - 0.5
+    ox, oy, oz = np.meshgrid(offsets, offsets, offsets, indexing="ij")
+    sub = np.stack([ox.ravel(), oy.ravel(), oz.ravel()], axis=1) * grid.spacing
+    points = (centres[near, None, :] + sub[None, :, :]).reshape(-1, 3)
+    tree = cKDTree(sphere_c)
+    k = min(8, len(sphere_r))  # overlapping neighbours of a point: a few at most
+    dist, idx = tree.query(points, k=k, distance_upper_bound=r_max)
+    dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
+    found = idx < len(sphere_r)
+    radius = np.where(found, sphere_r[np.minimum(idx, len(sphere_r) - 1)], 0.0)
+    inside = np.any(found & (dist < radius), axis=1)
+    fraction = inside.reshape(len(near), -1).mean(axis=1)
+    return _with_enclosed_pockets(grid, near[fraction >= 0.5].astype(np.int64))
+
+
+def _with_enclosed_pockets(grid: BoxGrid, bed: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """The bed cells plus fluid cells that the bed cuts off from the main flow.
+
+    A pocket of fluid enclosed by bed spheres is a separate region with its own undetermined
+    pressure level; the largest face-connected region of fluid cells is kept, the rest is bed.
+    """
+    from scipy import ndimage
+
+    solid = np.zeros(grid.n_cells, dtype=bool)
+    solid[bed] = True
+    labels, count = ndimage.label(~grid.from_foam_order(solid))
+    if count <= 1:
+        return bed
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    keep = int(np.argmax(sizes))
+    fluid = grid.to_foam_order(labels == keep)
+    return np.flatnonzero(~fluid).astype(np.int64)
 
 
 def _first_time_step(case: Case, grid: BoxGrid) -> float:
@@ -416,17 +494,34 @@ def write_foam_case(
 
     drive = np.asarray(fluid.driving_acceleration, dtype=float)
     gravity = np.asarray(case.domain.gravity, dtype=float)
+    options: dict[str, Any] = {}
     if np.any(drive != 0.0):
         if interfoam:
             # a body force per unit mass adds to gravity exactly (rho a); _check_supported refused periodic faces
             gravity = gravity + drive
         else:
-            options = {"drivingAcceleration": {
+            options["drivingAcceleration"] = {
                 "type": "vectorSemiImplicitSource", "active": "yes", "selectionMode": "all",
                 "volumeMode": "specific",
-                "injectionRateSuSp": {"U": ([float(v) for v in drive], 0)},
-            }}
-            write_foam_file(path / "system" / "fvOptions", FoamFile(_header("fvOptions", "system"), options))
+                "injectionRateSuSp": {"U": [[float(v) for v in drive], 0.0]},
+            }
+    bed = bed_cells(case, grid)
+    mesh_steps: list[tuple[str, tuple[str, ...]]] = [("blockMesh", ())]
+    if len(bed):
+        # the fixed bed leaves the mesh: topoSet marks the fluid cells (all but the bed), subsetMesh
+        # keeps them (in ascending order) and turns the exposed faces into the floor wall z_min
+        if case.boundaries.z_min.type not in ("no_slip", "free_slip"):
+            raise CaseError(f"{case.source_path}: boundaries.z_min: a fixed bed needs a wall floor, "
+                            f"not {case.boundaries.z_min.type}")
+        topo = {"actions": [
+            {"name": "fluid", "type": "cellSet", "action": "new", "source": "labelToCell",
+             "sourceInfo": {"value": [int(c) for c in bed]}},
+            {"name": "fluid", "type": "cellSet", "action": "invert"},
+        ]}
+        write_foam_file(path / "system" / "topoSetDict", FoamFile(_header("topoSetDict", "system"), topo))
+        mesh_steps += [("topoSet", ()), ("subsetMesh", ("fluid", "-patch", "z_min", "-overwrite"))]
+    if options:
+        write_foam_file(path / "system" / "fvOptions", FoamFile(_header("fvOptions", "system"), options))
 
     # ---- constant/
     g_file = FoamFile({"version": "2.0", "format": "ascii", "class": "uniformDimensionedVectorField",
@@ -458,8 +553,9 @@ def write_foam_case(
                     FoamFile(_header("turbulenceProperties", "constant"), turbulence))
 
     # ---- 0/
-    bcs = _boundary_conditions(case, grid, solver)
-    velocity = np.broadcast_to(np.asarray(fluid.initial_velocity, dtype=float), (grid.n_cells, 3))
+    bcs = _boundary_conditions(case, grid, solver, bed)
+    velocity = np.array(np.broadcast_to(np.asarray(fluid.initial_velocity, dtype=float), (grid.n_cells, 3)))
+    velocity[bed] = 0.0
     fields: list[FoamField] = [
         FoamField("U", "volVectorField", _DIM_VELOCITY, np.ascontiguousarray(velocity), bcs["U"]),
         FoamField(pname, "volScalarField", _DIM_PRESSURE if interfoam else _DIM_KINEMATIC_PRESSURE, 0.0,
@@ -473,7 +569,8 @@ def write_foam_case(
     for f in fields:
         write_field(path / "0" / f.name, f, binary=binary)
     return FoamCase(path=path, solver=solver, grid=grid, fields=tuple(f.name for f in fields), pressure=pname,
-                    ranks=ranks, patches={face: patch_type(case.boundaries.face(face).type) for face in FACES})
+                    ranks=ranks, patches={face: patch_type(case.boundaries.face(face).type) for face in FACES},
+                    bed_cells=bed if len(bed) else None, mesh_steps=tuple(mesh_steps))
 
 
 def _header(obj: str, location: str) -> dict[str, Any]:

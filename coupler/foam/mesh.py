@@ -141,6 +141,14 @@ class BoxGrid:
         out[:, normal] = self.lower[normal] if face.endswith("min") else self.upper[normal]
         return out
 
+    def face_cells(self, face: str) -> npt.NDArray[np.int64]:
+        """Index (OpenFOAM order) of the cell next to each face of a patch, in face order."""
+        centres = self.face_centres(face) + 0.5 * self.spacing * self.inward_normal(face)
+        ijk = np.floor((centres - np.asarray(self.lower)) / self.spacing).astype(np.int64)
+        ijk = np.clip(ijk, 0, np.asarray(self.shape) - 1)
+        nx, ny, _ = self.shape
+        return ijk[:, 0] + nx * (ijk[:, 1] + ny * ijk[:, 2])
+
     def face_area(self, face: str) -> float:
         """Area of one face of a patch (m2)."""
         normal, a, b = self._face_axes(face)
