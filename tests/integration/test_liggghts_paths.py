@@ -1,0 +1,143 @@
+"""The same scenes on LIGGGHTS and on the native DEM: collision_pair and a small bed pour.
+
+LIGGGHTS runs through ``coupler.runner.run_case`` (``coupling.backend = "external"``), so
+these tests also check the DEM-only external run and its ``results.h5`` layout. The
+native side runs through the same runner; while the native DEM engine is not importable
+its comparisons skip (and fail under CI=true), the analytic checks still run.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from coupler.case import load_case
+from coupler.liggghts.run import settled_height
+from coupler.results import ResultsReader
+from coupler.runner import run_case
+from tests.conftest import CASES, REPO, require, require_liggghts
+
+pytestmark = pytest.mark.liggghts
+
+#: Small version of cases/bed_pour.toml for the tests (80 grains of the two smallest classes).
+SMALL_POUR = [
+    "grains.count=80",
+    "domain.upper=[0.3, 0.3, 0.8]",
+    "grains.region.upper=[0.3, 0.3, 0.8]",
+    'grains.classes=[{name = "D40", diameter = 0.04}, {name = "D50", diameter = 0.05}]',
+    "time.end=1.1",
+    "output.interval=0.05",
+    "output.vtk=false",
+]
+
+
+def _velocities(out):
+    with ResultsReader(out / "results.h5") as r:
+        return r.time, r.bodies("velocity"), r.bodies("position")
+
+
+def _restitution(v):
+    return (v[-1, 1, 0] - v[-1, 0, 0]) / (v[0, 0, 0] - v[0, 1, 0])
+
+
+def _require_native():
+    found = importlib.util.find_spec("coupler.native.dem.run") is not None
+    require(found, "the native DEM engine (coupler.native.dem.run)")
+
+
+def test_cli_external_dem_run_writes_the_results_layout(tmp_path):
+    require_liggghts()
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [sys.executable, "-m", "coupler", "run", str(CASES / "collision_pair.toml"), "--out", str(out),
+         "--set", "coupling.backend=external", "--set", "output.interval=0.002"],
+        capture_output=True, text=True, cwd=REPO, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    with ResultsReader(out / "results.h5") as r:
+        assert r.attrs["backend"] == "external:liggghts"
+        assert r.n_frames == 21
+        assert np.abs(np.diff(r.time) - 0.002).max() < 1e-12
+        for name, width in (("position", 3), ("quaternion", 4), ("velocity", 3), ("omega", 3),
+                            ("contact_force", 3), ("fluid_force", 3)):
+            assert r.bodies(name).shape == (21, 2, width)
+        assert r.bodies("diameter").shape == (2,)
+        assert np.all(np.isnan(r.bodies("exit_time")))
+        assert r.class_names == ["D50"]
+    assert (out / "liggghts" / "log.liggghts").is_file()
+    assert (out / "vtk" / "grains.pvd").is_file()
+
+
+def test_collision_pair_restitution_against_analytic(tmp_path):
+    """At a fine step (t_c/500) the linear spring-dashpot gives e to well under 1%."""
+    require_liggghts()
+    case = load_case(CASES / "collision_pair.toml", overrides=[
+        "coupling.backend=external", "time.dem_dt_fraction=0.002", "output.interval=0.001", "output.vtk=false"])
+    run_case(case, tmp_path / "run")
+    _, v, _ = _velocities(tmp_path / "run")
+    e = _restitution(v)
+    print(f"collision_pair on LIGGGHTS: e = {e:.5f} (case 0.5), post velocities {v[-1, 0, 0]:.5f} {v[-1, 1, 0]:.5f}")
+    assert abs(e / 0.5 - 1.0) < 0.01
+    # equal masses, head-on: each comes back with e times its speed, momentum stays zero
+    assert abs(v[-1, 0, 0] / -0.5 - 1.0) < 0.01 and abs(v[-1, 1, 0] / 0.5 - 1.0) < 0.01
+    assert abs(v[-1, 0, 0] + v[-1, 1, 0]) < 1e-9
+    assert np.abs(v[-1, :, 1:]).max() < 1e-12
+
+
+def test_collision_pair_same_on_both_paths(tmp_path):
+    require_liggghts()
+    _require_native()
+    results = {}
+    for backend in ("external", "native"):
+        case = load_case(CASES / "collision_pair.toml", overrides=[f"coupling.backend={backend}", "output.vtk=false"])
+        run_case(case, tmp_path / backend)
+        results[backend] = _velocities(tmp_path / backend)[1]
+    e_l, e_n = (_restitution(results[b]) for b in ("external", "native"))
+    print(f"collision_pair: e LIGGGHTS {e_l:.5f}, native {e_n:.5f}")
+    assert abs(e_l / e_n - 1.0) < 0.01
+    for body in (0, 1):
+        v_l, v_n = results["external"][-1, body, 0], results["native"][-1, body, 0]
+        assert abs(v_l / v_n - 1.0) < 0.01
+
+
+@pytest.fixture(scope="module")
+def small_pour(tmp_path_factory):
+    require_liggghts()
+    out = tmp_path_factory.mktemp("pour") / "liggghts"
+    case = load_case(CASES / "bed_pour.toml", overrides=["coupling.backend=external", *SMALL_POUR])
+    summary = run_case(case, out)
+    return case, summary, _velocities(out)
+
+
+def test_small_bed_pour_conserves_bodies_and_settles(small_pour):
+    case, summary, (t, v, p) = small_pour
+    n = case.grains.count
+    assert summary["bodies"] == n and summary["exited"] == 0
+    assert p.shape == (len(t), n, 3) and np.all(np.isfinite(p))
+    lo, hi = np.array(case.domain.lower), np.array(case.domain.upper)
+    assert np.all(p[-1] > lo) and np.all(p[-1] < hi)
+    speed = np.linalg.norm(v[-1], axis=1)
+    height = settled_height(p[-1])
+    # 80 grains of mean volume about 4.5e-5 m3 on 0.09 m2 are 0.04 m of solid, about 0.07 m
+    # of bed at porosity 0.4; the top 10% of centres lie a little above that
+    print(f"small pour on LIGGGHTS: settled height {height:.4f} m, largest speed {speed.max():.2e} m/s")
+    assert speed.max() < 1e-2
+    assert 0.03 < height < 0.15
+
+
+def test_small_bed_pour_same_on_both_paths(small_pour, tmp_path):
+    _require_native()
+    case, summary, (_, _, p_l) = small_pour
+    native = load_case(CASES / "bed_pour.toml", overrides=["coupling.backend=native", *SMALL_POUR])
+    run_case(native, tmp_path / "native")
+    _, _, p_n = _velocities(tmp_path / "native")
+    assert p_n.shape[1] == p_l.shape[1] == case.grains.count
+    h_l, h_n = settled_height(p_l[-1]), settled_height(p_n[-1])
+    print(f"small pour: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
+    assert abs(h_l / h_n - 1.0) < 0.05
+    assert math.isfinite(h_l)
