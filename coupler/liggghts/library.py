@@ -148,27 +148,33 @@ def quaternion_from_axes(ex: FloatArray, ey: FloatArray, ez: FloatArray) -> Floa
     -----
     Shepperd's method: the largest of 1 + tr R, 1 + 2 R_kk - tr R picks the stable branch.
     """
-    rot = np.stack([ex, ey, ez], axis=2)  # (N, 3, 3), columns are the axes
-    n = rot.shape[0]
-    q = np.zeros((n, 4))
-    trace = np.trace(rot, axis1=1, axis2=2)
-    for i in range(n):
-        r = rot[i]
-        t = trace[i]
-        options = [t, r[0, 0], r[1, 1], r[2, 2]]
-        k = int(np.argmax(options))
+    r = np.stack([ex, ey, ez], axis=2)  # (N, 3, 3), columns are the axes
+    t = np.trace(r, axis1=1, axis2=2)
+    branch = np.argmax(np.stack([t, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], axis=1), axis=1)
+    q = np.zeros((r.shape[0], 4))
+    # each branch divides by its own largest component, s = 4 |q_k|
+    for k in range(4):
+        pick = branch == k
+        m = r[pick]
+        tk = t[pick]
+        if not pick.any():
+            continue
         if k == 0:
-            s = 2.0 * np.sqrt(1.0 + t)
-            q[i] = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+            s = 2.0 * np.sqrt(1.0 + tk)
+            q[pick] = np.stack([0.25 * s, (m[:, 2, 1] - m[:, 1, 2]) / s, (m[:, 0, 2] - m[:, 2, 0]) / s,
+                                (m[:, 1, 0] - m[:, 0, 1]) / s], axis=1)
         elif k == 1:
-            s = 2.0 * np.sqrt(1.0 + 2.0 * r[0, 0] - t)
-            q[i] = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+            s = 2.0 * np.sqrt(1.0 + 2.0 * m[:, 0, 0] - tk)
+            q[pick] = np.stack([(m[:, 2, 1] - m[:, 1, 2]) / s, 0.25 * s, (m[:, 0, 1] + m[:, 1, 0]) / s,
+                                (m[:, 0, 2] + m[:, 2, 0]) / s], axis=1)
         elif k == 2:
-            s = 2.0 * np.sqrt(1.0 + 2.0 * r[1, 1] - t)
-            q[i] = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+            s = 2.0 * np.sqrt(1.0 + 2.0 * m[:, 1, 1] - tk)
+            q[pick] = np.stack([(m[:, 0, 2] - m[:, 2, 0]) / s, (m[:, 0, 1] + m[:, 1, 0]) / s, 0.25 * s,
+                                (m[:, 1, 2] + m[:, 2, 1]) / s], axis=1)
         else:
-            s = 2.0 * np.sqrt(1.0 + 2.0 * r[2, 2] - t)
-            q[i] = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+            s = 2.0 * np.sqrt(1.0 + 2.0 * m[:, 2, 2] - tk)
+            q[pick] = np.stack([(m[:, 1, 0] - m[:, 0, 1]) / s, (m[:, 0, 2] + m[:, 2, 0]) / s,
+                                (m[:, 1, 2] + m[:, 2, 1]) / s, 0.25 * s], axis=1)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0.0] *= -1.0
     return q
@@ -244,6 +250,7 @@ class LiggghtsLibrary:
         if not self._handle.value:
             raise ExternalCodeError(f"LIGGGHTS: lammps_open_no_mpi failed (log: {self.log_path})")
         self._registered: set[str] = set()
+        self._constants: tuple[FloatArray, FloatArray] | None = None
         self._fluid_force: FloatArray | None = None
         self._fluid_torque: FloatArray | None = None
 
@@ -320,8 +327,10 @@ class LiggghtsLibrary:
         position = self._push("xcm", 3, n)
         velocity = self._push("vcm", 3, n)
         angmom = self._push("angmom", 3, n)
-        inertia = self._push("inertia", 3, n)
-        mass = self._push("masstotal", 1, n)[:, 0]
+        # mass and principal moments of rigid bodies never change: read them once
+        if self._constants is None or len(self._constants[0]) != n:
+            self._constants = (self._push("masstotal", 1, n)[:, 0], self._push("inertia", 3, n))
+        mass, inertia = self._constants
         ex = self._push("ex_space", 3, n)
         ey = self._push("ey_space", 3, n)
         ez = self._push("ez_space", 3, n)
@@ -331,8 +340,8 @@ class LiggghtsLibrary:
             "angular_momentum": angmom,
             "omega": omega_from_angular_momentum(angmom, ex, ey, ez, inertia),
             "quaternion": quaternion_from_axes(ex, ey, ez),
-            "mass": mass,
-            "inertia": inertia,
+            "mass": mass.copy(),
+            "inertia": inertia.copy(),
             "axes": np.stack([ex, ey, ez], axis=2),
         }
 

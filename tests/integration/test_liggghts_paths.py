@@ -141,3 +141,30 @@ def test_small_bed_pour_same_on_both_paths(small_pour, tmp_path):
     print(f"small pour: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
     assert abs(h_l / h_n - 1.0) < 0.05
     assert math.isfinite(h_l)
+
+
+def test_rough_bed_holds_grains_and_outflow_records_exits(tmp_path):
+    """A fixed bed of spheres (one immovable LIGGGHTS body) and an outflow face."""
+    require_liggghts()
+    overrides = [
+        "coupling.backend=external", "grains.count=30", "domain.upper=[0.3, 0.3, 0.6]",
+        "grains.region.lower=[0.0, 0.0, 0.12]", "grains.region.upper=[0.3, 0.3, 0.6]",
+        'grains.classes=[{name = "D40", diameter = 0.04}]',
+        'bed={type = "grains", grain_diameter = 0.03, layers = 1, arrangement = "hexagonal"}',
+        "boundaries.x_max.type=outflow", "time.end=0.8", "output.interval=0.05", "output.vtk=false",
+    ]
+    case = load_case(CASES / "bed_pour.toml", overrides=overrides)
+    summary = run_case(case, tmp_path / "run")
+    with ResultsReader(tmp_path / "run" / "results.h5") as r:
+        p = r.bodies("position")
+        exit_time = r.bodies("exit_time")
+        t = r.time
+    inside = np.isnan(exit_time)
+    print(f"rough bed: {int((~inside).sum())} of 30 left through x_max, lowest centre {p[-1, inside, 2].min():.4f} m")
+    assert summary["exited"] == int((~inside).sum())
+    # the bed spheres (d = 30 mm, centres at 15 mm) hold every grain above their tops
+    assert p[-1, inside, 2].min() > 0.03
+    assert np.all(p[-1, inside, 0] < 0.3)
+    for body in np.flatnonzero(~inside):
+        k = int(np.argmin(np.abs(t - exit_time[body])))
+        assert p[k, body, 0] > 0.3 and np.array_equal(p[-1, body], p[k, body])
