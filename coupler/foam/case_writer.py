@@ -521,7 +521,9 @@ def write_foam_case(
         write_foam_file(path / "system" / "topoSetDict", FoamFile(_header("topoSetDict", "system"), topo))
         mesh_steps += [("topoSet", ()), ("subsetMesh", ("fluid", "-patch", "z_min", "-overwrite"))]
     if options:
-        write_foam_file(path / "system" / "fvOptions", FoamFile(_header("fvOptions", "system"), options))
+        # constant/fvOptions: v1912 reads it before (and then instead of) system/fvOptions, so the coupled
+        # run adds its plugin option to this same file
+        write_foam_file(path / "constant" / "fvOptions", FoamFile(_header("fvOptions", "constant"), options))
 
     # ---- constant/
     g_file = FoamFile({"version": "2.0", "format": "ascii", "class": "uniformDimensionedVectorField",

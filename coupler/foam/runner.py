@@ -127,7 +127,8 @@ def run_foam_program(
         mpirun = shutil.which("mpirun", path=env.get("PATH"))
         if mpirun is None:
             raise CouplerError("mpirun: not found; install openmpi-bin (a dependency of Debian's openfoam)")
-        mpi = [mpirun, "-np", str(mpi_ranks)]
+        # no core binding (the ranks may share cores with other work) and yield while waiting
+        mpi = [mpirun, "-np", str(mpi_ranks), "--bind-to", "none", "--mca", "mpi_yield_when_idle", "1"]
         if hasattr(os, "geteuid") and os.geteuid() == 0:
             mpi.append("--allow-run-as-root")
         if mpi_ranks > (os.cpu_count() or 1):
