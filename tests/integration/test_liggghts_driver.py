@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import CASES, REPO, require_liggghts
 
 from coupler.case import loads_case
 from coupler.errors import ExternalCodeError
 from coupler.liggghts.run import open_session
-from tests.conftest import CASES, REPO, require_liggghts
 
 pytestmark = pytest.mark.liggghts
 

@@ -15,12 +15,12 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import CASES, REPO, require, require_liggghts
 
 from coupler.case import load_case
 from coupler.liggghts.run import settled_height
 from coupler.results import ResultsReader
 from coupler.runner import run_case
-from tests.conftest import CASES, REPO, require, require_liggghts
 
 pytestmark = pytest.mark.liggghts
 
@@ -73,15 +73,22 @@ def test_cli_external_dem_run_writes_the_results_layout(tmp_path):
     assert (out / "vtk" / "grains.pvd").is_file()
 
 
-def test_collision_pair_restitution_against_analytic(tmp_path):
-    """At a fine step (t_c/500) the linear spring-dashpot gives e to well under 1%."""
+@pytest.mark.parametrize(("model", "fraction"), [("hooke", 0.002), ("hertz", 0.01)])
+def test_collision_pair_restitution_against_analytic(tmp_path, model, fraction):
+    """At a fine step the spring-dashpot laws give the case's e to well under 1%.
+
+    Hooke needs t_c/500: at t_c/20 the phase of the first overlap against the step
+    changes e by up to 2.5% (measured 0.502-0.513 for t_c/20-t_c/30).
+    """
     require_liggghts()
     case = load_case(CASES / "collision_pair.toml", overrides=[
-        "coupling.backend=external", "time.dem_dt_fraction=0.002", "output.interval=0.001", "output.vtk=false"])
+        "coupling.backend=external", f"contact.model={model}", f"time.dem_dt_fraction={fraction}",
+        "output.interval=0.001", "output.vtk=false"])
     run_case(case, tmp_path / "run")
     _, v, _ = _velocities(tmp_path / "run")
     e = _restitution(v)
-    print(f"collision_pair on LIGGGHTS: e = {e:.5f} (case 0.5), post velocities {v[-1, 0, 0]:.5f} {v[-1, 1, 0]:.5f}")
+    print(f"collision_pair on LIGGGHTS ({model}): e = {e:.5f} (case 0.5), "
+          f"post velocities {v[-1, 0, 0]:.5f} {v[-1, 1, 0]:.5f}")
     assert abs(e / 0.5 - 1.0) < 0.01
     # equal masses, head-on: each comes back with e times its speed, momentum stays zero
     assert abs(v[-1, 0, 0] / -0.5 - 1.0) < 0.01 and abs(v[-1, 1, 0] / 0.5 - 1.0) < 0.01
