@@ -118,7 +118,7 @@ def run_foam_program(
         OpenFOAM's message and the log path.
     """
     case = Path(case_dir).resolve()
-    env = foam_environment()
+    env = dict(foam_environment(), PWD=str(case))  # OpenFOAM warns when PWD is not the cwd
     exe = shutil.which(program, path=env.get("PATH"))
     if exe is None:
         raise CouplerError(f"{program}: OpenFOAM program not found on the OpenFOAM PATH; run 'coupler setup'")
