@@ -1,0 +1,124 @@
+"""The shipped free-surface cases written as OpenFOAM cases and run for 20 steps, serial and on
+2 MPI ranks, through the whole fluid-only external path (coupler.foam.run.run_foam): case
+writer, blockMesh (+ topoSet/subsetMesh for the fixed bed), interFoam, decomposePar /
+reconstructPar, results.h5.
+
+The grids are coarsened with ``--set domain.cell_size`` (the CI budget); the boundary
+conditions, bed and initial water are those of the case files.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coupler.case import load_case
+from coupler.errors import ExternalCodeError
+from coupler.foam.case_writer import write_foam_case
+from coupler.foam.fields import read_field
+from coupler.foam.run import prepare_mesh, run_foam
+from coupler.foam.runner import run_foam_program
+from coupler.results import ResultsReader
+from tests.conftest import CASES, require_openfoam
+
+pytestmark = [pytest.mark.openfoam, pytest.mark.slow]
+
+STEPS = 20
+# case, fixed dt (s) inside the CFL limit of the coarse grid, coarse cell size (m)
+SETTINGS = {"open_channel": (2e-3, 0.02), "dam_break": (5e-4, 0.005)}
+
+
+def _case(name: str, ranks: int):
+    dt, dx = SETTINGS[name]
+    return load_case(CASES / f"{name}.toml", overrides=(
+        f"time.dt={dt}", f"time.end={STEPS * dt}", f"output.interval={STEPS // 2 * dt}",
+        f"domain.cell_size={dx}", f"coupling.ranks={ranks}", "coupling.backend=external", "output.vtk=false",
+    ))
+
+
+def _water_volume(reader: ResultsReader, snapshot: int, cell_volume: float) -> float:
+    return float(reader.fluid("alpha_water", snapshot).sum()) * cell_volume
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], tuple[dict, Path]]:
+    require_openfoam()
+    out: dict[tuple[str, int], tuple[dict, Path]] = {}
+    root = tmp_path_factory.mktemp("foam_cases")
+    for name in SETTINGS:
+        for ranks in (1, 2):
+            run_dir = root / f"{name}_{ranks}"
+            out[(name, ranks)] = (run_foam(_case(name, ranks), run_dir), run_dir)
+    return out
+
+
+@pytest.mark.parametrize("ranks", [1, 2])
+@pytest.mark.parametrize("name", list(SETTINGS))
+def test_case_runs_twenty_steps(runs: dict, name: str, ranks: int) -> None:
+    summary, run_dir = runs[(name, ranks)]
+    dt, dx = SETTINGS[name]
+    assert summary["solver"] == "interFoam" and summary["ranks"] == ranks
+    assert summary["steps"] == STEPS
+    assert (run_dir / "foam" / "log.interFoam").is_file()
+    if ranks == 2:
+        assert (run_dir / "foam" / "processor1").is_dir() and (run_dir / "foam" / "log.reconstructPar").is_file()
+    case = _case(name, ranks)
+    with ResultsReader(run_dir / "results.h5") as reader:
+        np.testing.assert_allclose(reader.fluid_time, [0.0, STEPS // 2 * dt, STEPS * dt], rtol=1e-9, atol=0)
+        alpha = reader.fluid("alpha_water")
+        assert alpha.shape[1:] == case.domain.shape
+        assert alpha.min() >= 0.0 and alpha.max() <= 1.0
+        u = reader.fluid("velocity")
+        assert np.all(np.isfinite(u)) and 0.0 < summary["max_speed"] < case.fluid.max_velocity
+        volume = dx**3 if name == "open_channel" else dx * dx * 0.005
+        v0, v1 = _water_volume(reader, 0, volume), _water_volume(reader, 2, volume)
+    if name == "dam_break":
+        # closed tank (the water does not reach the open top in 10 ms): MULES conserves the water
+        assert abs(v1 - v0) < 1e-6 * v0
+        assert abs(v0 - 0.1 * 0.005 * 0.2) < 1e-12
+    else:
+        # inflow 1.4 m/s over the wet inlet against the outflow: the volume changes by a few percent at most
+        assert abs(v1 - v0) < 0.05 * v0
+
+
+@pytest.mark.parametrize("name", list(SETTINGS))
+def test_serial_and_parallel_agree(runs: dict, name: str) -> None:
+    serial, parallel = runs[(name, 1)][1], runs[(name, 2)][1]
+    with ResultsReader(serial / "results.h5") as a, ResultsReader(parallel / "results.h5") as b:
+        ua, ub = a.fluid("velocity", 2), b.fluid("velocity", 2)
+        aa, ab = a.fluid("alpha_water", 2), b.fluid("alpha_water", 2)
+    # the same equations on the same mesh; only the decomposed linear solves differ (tolerance 1e-7)
+    scale = float(np.max(np.abs(ua)))
+    assert float(np.max(np.abs(ua - ub))) < 1e-3 * scale
+    assert float(np.max(np.abs(aa - ab))) < 1e-3
+
+
+def test_fixed_bed_cells_are_cut_out_in_order(tmp_path: Path) -> None:
+    require_openfoam()
+    fc = write_foam_case(_case("open_channel", 1), tmp_path / "oc")
+    prepare_mesh(fc)
+    assert fc.bed_cells is not None and len(fc.bed_cells) > 0
+    run_foam_program("postProcess", fc.path, ["-func", "writeCellCentres", "-time", "0"])
+    centres = read_field(fc.path / "0" / "C").internal
+    # subsetMesh keeps the fluid cells in ascending order: OpenFOAM cell k is grid cell fluid_cells[k]
+    np.testing.assert_allclose(centres, fc.grid.cell_centres()[fc.fluid_cells], rtol=0, atol=1e-12)
+    log = run_foam_program("checkMesh", fc.path).read_text()
+    # one connected fluid region: the writer gives enclosed pockets to the bed
+    assert "Mesh OK." in log and "Number of regions: 1 (OK)." in log
+
+
+def test_openfoam_failure_is_one_line(tmp_path: Path) -> None:
+    require_openfoam()
+    fc = write_foam_case(_case("dam_break", 1), tmp_path / "db")
+    prepare_mesh(fc)
+    # a boundary condition that OpenFOAM does not know: FOAM FATAL IO ERROR
+    (fc.path / "0" / "p_rgh").write_text("FoamFile { class volScalarField; object p_rgh; }\n"
+                                        "dimensions [1 -1 -2 0 0 0 0];\ninternalField uniform 0;\n"
+                                        "boundaryField { \".*\" { type noSuchCondition; } }\n")
+    with pytest.raises(ExternalCodeError) as err:
+        run_foam_program("interFoam", fc.path)
+    message = str(err.value)
+    assert "\n" not in message and message.startswith("interFoam: ")
+    assert "log.interFoam" in message
