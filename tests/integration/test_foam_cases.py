@@ -114,11 +114,30 @@ def test_openfoam_failure_is_one_line(tmp_path: Path) -> None:
     fc = write_foam_case(_case("dam_break", 1), tmp_path / "db")
     prepare_mesh(fc)
     # a boundary condition that OpenFOAM does not know: FOAM FATAL IO ERROR
-    (fc.path / "0" / "p_rgh").write_text("FoamFile { class volScalarField; object p_rgh; }\n"
+    (fc.path / "0" / "p_rgh").write_text("FoamFile { version 2.0; format ascii; class volScalarField; object p_rgh; }\n"
                                         "dimensions [1 -1 -2 0 0 0 0];\ninternalField uniform 0;\n"
                                         "boundaryField { \".*\" { type noSuchCondition; } }\n")
     with pytest.raises(ExternalCodeError) as err:
         run_foam_program("interFoam", fc.path)
     message = str(err.value)
     assert "\n" not in message and message.startswith("interFoam: ")
-    assert "log.interFoam" in message
+    assert "Unknown patchField type noSuchCondition" in message and "log.interFoam" in message
+
+
+def test_channel_flow_body_force_on_pimplefoam(tmp_path: Path) -> None:
+    """cases/channel_flow.toml (periodic, single fluid): the driving acceleration a accelerates the
+    fluid from rest; the mean velocity after t is a t less the wall friction of the no-slip z faces."""
+    require_openfoam()
+    a, dt = 0.001, 0.05
+    case = load_case(CASES / "channel_flow.toml", overrides=(
+        "domain.cell_size=0.02", f"time.dt={dt}", f"time.end={STEPS * dt}", f"output.interval={STEPS // 2 * dt}",
+        "coupling.backend=external", "output.vtk=false", f"fluid.driving_acceleration=[{a}, 0.0, 0.0]"))
+    summary = run_foam(case, tmp_path / "cf")
+    assert summary["solver"] == "pimpleFoam" and summary["steps"] == STEPS
+    with ResultsReader(tmp_path / "cf" / "results.h5") as reader:
+        t = reader.fluid_time
+        mean_u = reader.fluid("velocity")[..., 0].mean(axis=(1, 2, 3))
+    assert mean_u[0] == 0.0
+    # walls of a 0.08 m gap with nu = 1e-5 m2/s remove a few percent of a t in 1 s
+    assert np.all(mean_u[1:] <= a * t[1:] * (1 + 1e-6))
+    assert np.all(mean_u[1:] > 0.95 * a * t[1:])
