@@ -145,6 +145,8 @@ def run_foam(case: Case, out_dir: str | Path) -> dict[str, Any]:
     meta = FluidMeta(x=grid.axis_centres(0), y=grid.axis_centres(1), z=grid.axis_centres(2), fields=names)
     max_speed = 0.0
     snapshots = 0
+    if case.output.vtk:
+        (out / "vtk").mkdir(exist_ok=True)
     pvd = PvdSeries(out / "vtk" / "fluid.pvd") if case.output.vtk else None
     edges = [grid.axis_edges(a) for a in range(3)]
     with ResultsWriter(out / "results.h5", backend="external:openfoam", case_toml=case.source_text,
