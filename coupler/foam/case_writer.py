@@ -42,6 +42,7 @@ from coupler.foam.runner import set_decomposition
 
 __all__ = [
     "TEMPLATES",
+    "MAX_FIXED_DT_COURANT",
     "FoamCase",
     "bed_cells",
     "box_overlap_fraction",
@@ -365,8 +366,17 @@ def _with_enclosed_pockets(grid: BoxGrid, bed: npt.NDArray[np.int64]) -> npt.NDA
     return np.flatnonzero(~fluid).astype(np.int64)
 
 
-def _first_time_step(case: Case, grid: BoxGrid) -> float:
-    """A first dt (s) inside the CFL limit for the velocity scales of the scene."""
+#: Largest Courant number accepted for a fixed time step (explicit VOF/PIMPLE is unstable above).
+MAX_FIXED_DT_COURANT = 1.0
+
+
+def _speed_scale(case: Case) -> float:
+    """Largest velocity (m/s) the scene starts with or is driven by: initial, inflow, free fall."""
+    return _first_time_step(case, BoxGrid.from_domain(case.domain), speed_only=True)
+
+
+def _first_time_step(case: Case, grid: BoxGrid, speed_only: bool = False) -> float:
+    """A first dt (s) inside the CFL limit for the velocity scales of the scene (or that scale, m/s)."""
     fluid = case.fluid
     assert fluid is not None
     speeds = [float(np.linalg.norm(fluid.initial_velocity))]
@@ -389,6 +399,8 @@ def _first_time_step(case: Case, grid: BoxGrid) -> float:
                 q = max(row[1] for row in b.hydrograph) if b.hydrograph else float(b.discharge or 0.0)
                 speeds.append(q / area)
     scale = max(max(speeds), 1e-3)
+    if speed_only:
+        return scale
     dt = case.time.cfl * float(np.min(grid.spacing)) / scale
     if case.time.max_dt is not None:
         dt = min(dt, case.time.max_dt)
@@ -462,6 +474,12 @@ def write_foam_case(
     body = control.body
     assert isinstance(body, dict)
     fixed_dt = case.time.dt is not None
+    if fixed_dt:
+        courant = float(case.time.dt) * _speed_scale(case) / float(np.min(grid.spacing))
+        if courant > MAX_FIXED_DT_COURANT:
+            raise CaseError(f"{case.source_path}: time.dt: {case.time.dt:g} s gives a Courant number of "
+                            f"{courant:.3g} > {MAX_FIXED_DT_COURANT:g} for {_speed_scale(case):.3g} m/s on "
+                            f"{np.min(grid.spacing):g} m cells; lower it or leave dt unset (adaptive)")
     body["application"] = solver
     body["endTime"] = float(case.time.end)
     body["deltaT"] = float(case.time.dt) if fixed_dt else _first_time_step(case, grid)

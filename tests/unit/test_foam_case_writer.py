@@ -158,6 +158,14 @@ def test_refusals(tmp_path: Path) -> None:
                      '[[grains.classes]]\nname = "a"\ndiameter = 0.1\n[time]\nend = 1.0\n', source="d.toml")
     with pytest.raises(CaseError, match="d.toml: fluid: OpenFOAM needs a"):
         write_foam_case(dem, tmp_path / "d")
+    # fastest scale: free fall of the 0.13 m water column, sqrt(2 g 0.13) = 1.597 m/s (the inflow is 0.8 m/s);
+    # on 0.025 m cells dt = 0.05 s is a Courant number of 3.19
+    fast = _case(inflow='{ type = "inflow", velocity = 0.8, depth = 0.0625 }', overrides=("time.dt=0.05",))
+    with pytest.raises(CaseError, match=r"channel.toml: time.dt: 0.05 s gives a Courant number of 2.\d+ > 1"):
+        write_foam_case(fast, tmp_path / "e")
+    with pytest.raises(CaseError, match="surface_tension: needs a free surface"):
+        write_foam_case(_case(free_surface=False, top="no_slip", overrides=("fluid.surface_tension=0.07",)),
+                        tmp_path / "f")
 
 
 def test_smagorinsky_constant_mapping() -> None:
