@@ -161,7 +161,7 @@ def test_refusals(tmp_path: Path) -> None:
     # fastest scale: free fall of the 0.13 m water column, sqrt(2 g 0.13) = 1.597 m/s (the inflow is 0.8 m/s);
     # on 0.025 m cells dt = 0.05 s is a Courant number of 3.19
     fast = _case(inflow='{ type = "inflow", velocity = 0.8, depth = 0.0625 }', overrides=("time.dt=0.05",))
-    with pytest.raises(CaseError, match=r"channel.toml: time.dt: 0.05 s gives a Courant number of 2.\d+ > 1"):
+    with pytest.raises(CaseError, match=r"channel.toml: time.dt: 0.05 s gives a Courant number of 3.19 > 1 for 1.6"):
         write_foam_case(fast, tmp_path / "e")
     with pytest.raises(CaseError, match="surface_tension: needs a free surface"):
         write_foam_case(_case(free_surface=False, top="no_slip", overrides=("fluid.surface_tension=0.07",)),
