@@ -41,8 +41,8 @@ namespace
 void Foam::couplerChannel::fail(const std::string& what) const
 {
     FatalErrorInFunction
-        << "coupler exchange (" << transport_ << ", rank " << rank_ << "): "
-        << what << exit(FatalError);
+        << "coupler exchange (" << transport_.c_str() << ", rank " << rank_
+        << "): " << what.c_str() << exit(FatalError);
 }
 
 

@@ -6,6 +6,7 @@
 #include "couplerFields.H"
 #include "fvc.H"
 #include "linear.H"
+#include "Map.H"
 #include "labelIOList.H"
 #include "turbulentTransportModel.H"
 #include "addToRunTimeSelectionTable.H"
@@ -57,36 +58,137 @@ Foam::functionObjects::couplerExchange::fluidDensity() const
 }
 
 
-Foam::tmp<Foam::volVectorField>
-Foam::functionObjects::couplerExchange::forceDensity() const
+void Foam::functionObjects::couplerExchange::solidForceDensity
+(
+    List<int64_t>& solidCells,
+    List<vector>& force
+) const
 {
+    // Thesis Eq. (A.3.43): f = -grad p + div(2 mu_eff S), evaluated only in the
+    // cells that the solid covers (alpha.solid > 0): the fluid force on a grain
+    // is sum alpha f V over them.  Gauss-linear discretisation, as fvc::grad and
+    // fvc::div with linear interpolation, but local: the cost scales with the
+    // solid cells, not with the mesh.
+    const scalarField& a = coupler::alphaSolid(mesh_).primitiveField();
     const volScalarField& p = mesh_.lookupObject<volScalarField>(pName_);
+    const volVectorField& U = mesh_.lookupObject<volVectorField>("U");
+    const scalar pScale = p.dimensions() == dimPressure ? 1.0 : rhoFluid_;
 
-    // Gauss-linear gradient, free of the case's scheme choices.
-    tmp<volVectorField> tf
-    (
-        -fvc::surfaceIntegrate(mesh_.Sf()*linearInterpolate(p))
-    );
-    volVectorField& f = tf.ref();
-    if (p.dimensions() != dimPressure)
-    {
-        f *= dimensionedScalar("rhoFluid", dimDensity, rhoFluid_);  // kinematic p
-    }
+    const labelUList& own = mesh_.owner();
+    const labelUList& nei = mesh_.neighbour();
+    const scalarField& w = mesh_.weights().primitiveField();
+    const vectorField& Sf = mesh_.Sf().primitiveField();
+    const cellList& cells = mesh_.cells();
+    const scalarField& V = mesh_.V().field();
+    const polyBoundaryMesh& patches = mesh_.boundaryMesh();
+    const label nInternal = mesh_.nInternalFaces();
 
+    // Dynamic viscosity mu_eff = rho nu_eff per cell.
+    tmp<volScalarField> tnuEff;
     typedef incompressible::turbulenceModel icoTurbModel;
     if (mesh_.foundObject<icoTurbModel>(icoTurbModel::propertiesName))
     {
-        const icoTurbModel& turb =
-            mesh_.lookupObject<icoTurbModel>(icoTurbModel::propertiesName);
-        const volScalarField rho(fluidDensity());
-        const volSymmTensorField tau(rho*turb.devReff());
-        // div(2 mu_eff S) = -div(rho devReff) for div U = 0.
-        f.primitiveFieldRef() -= fvc::surfaceIntegrate
-        (
-            mesh_.Sf() & linearInterpolate(tau)
-        )().primitiveField();
+        tnuEff = mesh_.lookupObject<icoTurbModel>(icoTurbModel::propertiesName).nuEff();
     }
-    return tf;
+    const bool hasRho = mesh_.foundObject<volScalarField>("rho");
+    const volScalarField* rhoPtr = hasRho ? &mesh_.lookupObject<volScalarField>("rho") : nullptr;
+    auto muCell = [&](label c) -> scalar
+    {
+        const scalar nu = tnuEff.valid() ? tnuEff().primitiveField()[c] : nuFluid_;
+        return (rhoPtr ? rhoPtr->primitiveField()[c] : rhoFluid_)*nu;
+    };
+    auto muPatch = [&](label patchi, label i) -> scalar
+    {
+        const scalar nu = tnuEff.valid() ? tnuEff().boundaryField()[patchi][i] : nuFluid_;
+        return (rhoPtr ? rhoPtr->boundaryField()[patchi][i] : rhoFluid_)*nu;
+    };
+
+    DynamicList<label> solid(a.size()/8 + 1);
+    forAll(a, c)
+    {
+        if (a[c] > 0)
+        {
+            solid.append(c);
+        }
+    }
+
+    // Gauss-linear grad(U) in the solid cells and their face neighbours.
+    Map<tensor> gradU(4*solid.size() + 1);
+    auto cellGradU = [&](label c) -> tensor
+    {
+        auto iter = gradU.cfind(c);
+        if (iter.found())
+        {
+            return *iter;
+        }
+        tensor g(Zero);
+        for (const label f : cells[c])
+        {
+            if (f < nInternal)
+            {
+                const vector Uf = w[f]*U[own[f]] + (1 - w[f])*U[nei[f]];
+                g += (own[f] == c ? 1.0 : -1.0)*(Sf[f]*Uf);
+            }
+            else
+            {
+                const label patchi = patches.whichPatch(f);
+                const fvPatchVectorField& Up = U.boundaryField()[patchi];
+                if (Up.size())
+                {
+                    const label i = f - patches[patchi].start();
+                    g += mesh_.Sf().boundaryField()[patchi][i]*Up[i];
+                }
+            }
+        }
+        g /= V[c];
+        gradU.insert(c, g);
+        return g;
+    };
+
+    solidCells.setSize(solid.size());
+    force.setSize(solid.size());
+    forAll(solid, k)
+    {
+        const label c = solid[k];
+        const tensor gc = cellGradU(c);
+        vector gradP(Zero);
+        vector divTau(Zero);
+        for (const label f : cells[c])
+        {
+            if (f < nInternal)
+            {
+                const label o = own[f];
+                const label n = nei[f];
+                const scalar sign = (o == c ? 1.0 : -1.0);
+                const scalar pf = w[f]*p[o] + (1 - w[f])*p[n];
+                const tensor gf = w[f]*cellGradU(o) + (1 - w[f])*cellGradU(n);
+                const scalar muf = w[f]*muCell(o) + (1 - w[f])*muCell(n);
+                gradP += sign*Sf[f]*pf;
+                divTau += sign*(Sf[f] & (muf*(gf + gf.T())));
+            }
+            else
+            {
+                const label patchi = patches.whichPatch(f);
+                const fvPatchScalarField& pp = p.boundaryField()[patchi];
+                if (!pp.size())
+                {
+                    continue;  // empty patch (2-D case)
+                }
+                const label i = f - patches[patchi].start();
+                const vector& S = mesh_.Sf().boundaryField()[patchi][i];
+                gradP += S*pp[i];
+                // Face gradient: the cell's, with its normal part from snGrad.
+                const vector nf = S/mag(S);
+                const vector snGradU =
+                    (U.boundaryField()[patchi][i] - U[c])
+                   *mesh_.deltaCoeffs().boundaryField()[patchi][i];
+                const tensor gf = gc + nf*(snGradU - (nf & gc));
+                divTau += S & (muPatch(patchi, i)*(gf + gf.T()));
+            }
+        }
+        solidCells[k] = c;
+        force[k] = (-pScale*gradP + divTau)/V[c];
+    }
 }
 
 
@@ -97,7 +199,7 @@ Foam::label Foam::functionObjects::couplerExchange::fieldWidth
 {
     if (fieldName == "forceDensity")
     {
-        return 3;
+        return -3;  // sparse: only the cells with alpha.solid > 0
     }
     if (fieldName == "rho" || mesh_.foundObject<volScalarField>(fieldName))
     {
@@ -167,6 +269,7 @@ Foam::functionObjects::couplerExchange::couplerExchange
     fields_(),
     pName_("p"),
     rhoFluid_(998.2),
+    nuFluid_(1.004e-6),
     stopped_(false),
     ended_(false),
     exchangeSeconds_(0)
@@ -245,7 +348,8 @@ Foam::functionObjects::couplerExchange::couplerExchange
          << " fields";
     for (const word& f : fields_)
     {
-        meta << " " << f << ":" << fieldWidth(f);
+        const label width = fieldWidth(f);
+        meta << " " << f << ":" << mag(width) << (width < 0 ? "s" : "");
     }
     const vectorField& C = mesh_.C().primitiveField();
     const scalarField& V = mesh_.V().field();
@@ -270,6 +374,7 @@ bool Foam::functionObjects::couplerExchange::read(const dictionary& dict)
     );
     pName_ = dict.getOrDefault<word>("p", "p");
     rhoFluid_ = dict.getOrDefault<scalar>("rhoFluid", 998.2);
+    nuFluid_ = dict.getOrDefault<scalar>("nuFluid", 1.004e-6);
     return true;
 }
 
@@ -283,16 +388,25 @@ bool Foam::functionObjects::couplerExchange::execute()
     const auto t0 = std::chrono::steady_clock::now();
     const double stepSeconds = std::chrono::duration<double>(t0 - lastReturn_).count();
 
-    // Keep the tmp fields alive while they are sent.
+    // Keep the computed fields alive while they are sent.
     std::vector<tmp<volScalarField>> scalars;
-    std::vector<tmp<volVectorField>> vectors;
+    List<int64_t> solidCells;
+    List<vector> force;
+    int64_t nSolid = 0;
     std::vector<std::pair<const char*, size_t>> parts;
     for (const word& name : fields_)
     {
         if (name == "forceDensity")
         {
-            vectors.push_back(forceDensity());
-            parts.push_back(bytesOf(vectors.back()().primitiveField()));
+            solidForceDensity(solidCells, force);
+            nSolid = solidCells.size();
+            parts.push_back({reinterpret_cast<const char*>(&nSolid), sizeof(nSolid)});
+            parts.push_back(bytesOf(solidCells));
+            parts.push_back(bytesOf(force));
+        }
+        else if (name == "rho" && mesh_.foundObject<volScalarField>("rho"))
+        {
+            parts.push_back(bytesOf(mesh_.lookupObject<volScalarField>("rho").primitiveField()));
         }
         else if (name == "rho")
         {

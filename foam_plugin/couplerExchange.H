@@ -17,9 +17,12 @@ Description
     and ends).  After the last step END is sent.
 
     forceDensity [N/m3] is the integrand of the fluid force on a grain, thesis
-    Eq. (A.3.43): f = -grad p + div(2 mu_eff S), computed as the Gauss-linear
-    gradient of the total pressure p (times rhoFluid when p is kinematic, as
-    in pimpleFoam) minus div(rho devReff) of the turbulence model.
+    Eq. (A.3.43): f = -grad p + div(2 mu_eff S), Gauss-linear, with the total
+    pressure p (times rhoFluid when p is kinematic, as in pimpleFoam) and
+    mu_eff = rho nuEff of the turbulence model (rhoFluid nuFluid without one).
+    It is computed and sent only for the cells with alpha.solid > 0 (count,
+    local cell indices, values): measured, a whole-mesh fvc evaluation cost
+    about 3 times the rest of the exchange at 100k cells.
 
 Usage
     In system/controlDict:
@@ -36,6 +39,7 @@ Usage
                 peerPid     1234;          // optional: checked in file mode
                 fields      (p U rho forceDensity);
                 rhoFluid    998.2;         // kg/m3 without a "rho" field
+                nuFluid     1.004e-6;      // m2/s without a turbulence model
             }
         }
 
@@ -70,7 +74,9 @@ class couplerExchange
     std::chrono::steady_clock::time_point lastReturn_;
 
     tmp<volScalarField> fluidDensity() const;
-    tmp<volVectorField> forceDensity() const;
+    scalar nuFluid_;
+    //- Force density in the solid cells (alpha.solid > 0) [N/m3]
+    void solidForceDensity(List<int64_t>& solidCells, List<vector>& force) const;
     label fieldWidth(const word& name) const;
     void receiveSolid();
 

@@ -1,0 +1,590 @@
+"""Python end of the per-time-step exchange with OpenFOAM (the ``couplerExchange`` plugin).
+
+OpenFOAM, running a stock solver with ``libcouplerFoam.so`` loaded, connects to this end
+(one connection per MPI rank), sends its cell centres and volumes once, then after every time
+step sends the fluid state (``p``, ``U``, ``rho`` and the force density
+``f = -grad p + div(2 mu_eff S)``, the integrand of the fluid force on a grain, Eq. (A.3.43))
+and blocks until this end answers with the solid volume fraction ``alpha.solid`` and the
+rigid solid velocity ``Us`` of every cell (the fields of the mass-weighted reset, Eq. (A.3.70)),
+or with a stop command (OpenFOAM then writes and ends).
+
+Transports
+----------
+``unix``  a Unix stream socket ``<folder>/coupler.sock`` (fastest);
+``tcp``   TCP on 127.0.0.1 only, an ephemeral port chosen here;
+``file``  message files in ``<folder>/exchange``: written as ``*.tmp`` then renamed, polled
+          every 20 us (1 ms once a wait passes 10 ms).
+
+Wire format (little endian): a 24-byte header ``uint32 magic 0x52504C43, uint32 type,
+uint64 payload bytes, uint64 meta bytes``, the meta text (``key value`` words) and raw arrays.
+Every wait is bounded by ``timeout``: a dead or silent OpenFOAM raises
+:class:`coupler.errors.ExternalCodeError` here, and a dead or silent Python end makes
+OpenFOAM stop with a FatalError (non-zero exit status).
+
+Typical use (the coupled loop drives it)::
+
+    with FoamExchange("unix", run_dir, n_ranks=1, timeout=30) as ex:
+        entries = ex.function_object(plugin)   # -> controlDict "functions" entry
+        ...write the case, start the solver as `proc`...
+        ex.attach(proc, log_path)
+        geometry = ex.accept()
+        ex.send_solid(alpha, us)               # solid for step 1
+        while (state := ex.receive()) is not None:
+            ...use state.fields["forceDensity"]...
+            ex.send_solid(alpha, us)           # or ex.stop()
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import selectors
+import socket
+import struct
+import subprocess
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from coupler.errors import CouplerError, ExternalCodeError
+
+__all__ = [
+    "DEFAULT_FIELDS",
+    "TRANSPORTS",
+    "FoamExchange",
+    "FoamGeometry",
+    "FoamState",
+    "foam_exit_error",
+]
+
+TRANSPORTS: tuple[str, ...] = ("unix", "tcp", "file")
+DEFAULT_FIELDS: tuple[str, ...] = ("p", "U", "rho", "forceDensity")
+
+_MAGIC = 0x52504C43
+_HEADER = struct.Struct("<IIQQ")
+HELLO, STATE, END, SOLID, STOP = 1, 2, 3, 10, 11
+_FATAL = re.compile(r"--> FOAM FATAL (?:IO )?ERROR:?\s*(.*)")
+
+
+@dataclass(frozen=True)
+class FoamGeometry:
+    """Cells of the OpenFOAM mesh, assembled over ranks in global cell order.
+
+    Attributes
+    ----------
+    centres : ndarray (N, 3)
+        Cell centres [m].
+    volumes : ndarray (N,)
+        Cell volumes [m3].
+    n_ranks : int
+        MPI ranks of the solver (connections).
+    field_widths : dict
+        Field name -> components (1 or 3), in the order OpenFOAM sends them.
+    pids : tuple of int
+        Process id of each rank.
+    """
+
+    centres: npt.NDArray[np.float64]
+    volumes: npt.NDArray[np.float64]
+    n_ranks: int
+    field_widths: dict[str, int]
+    pids: tuple[int, ...]
+
+    @property
+    def n_cells(self) -> int:
+        return int(self.volumes.shape[0])
+
+
+@dataclass(frozen=True)
+class FoamState:
+    """Fluid state after one OpenFOAM time step (global cell order).
+
+    Attributes
+    ----------
+    time : float
+        Simulated time at the end of the step [s].
+    delta_t : float
+        Step just taken [s].
+    time_index : int
+        OpenFOAM's time index.
+    fields : dict
+        Name -> array (N,) or (N, 3): ``p`` [Pa, or m2/s2 for pimpleFoam's kinematic p],
+        ``U`` [m/s], ``rho`` [kg/m3], ``forceDensity`` [N/m3] (Eq. (A.3.43) integrand,
+        computed only where alpha.solid > 0 in the step just taken, zero elsewhere).
+    step_seconds : float
+        Wall time of the solver step (slowest rank) [s].
+    exchange_seconds : float
+        Wall time OpenFOAM spent in the previous exchange (slowest rank) [s].
+    """
+
+    time: float
+    delta_t: float
+    time_index: int
+    fields: dict[str, npt.NDArray[np.float64]]
+    step_seconds: float
+    exchange_seconds: float
+
+
+@dataclass
+class _Rank:
+    rank: int
+    n_cells: int
+    cells: npt.NDArray[np.int64]
+    pid: int
+    sock: socket.socket | None = None
+    send_seq: int = 0
+    recv_seq: int = 0
+    buffers: dict[str, Any] = field(default_factory=dict)
+
+
+def _parse_meta(text: str) -> dict[str, str]:
+    words = text.split()
+    out: dict[str, str] = {}
+    i = 0
+    while i < len(words):
+        key = words[i]
+        if key == "fields":
+            out["fields"] = " ".join(words[i + 1:])
+            break
+        out[key] = words[i + 1] if i + 1 < len(words) else ""
+        i += 2
+    return out
+
+
+def foam_exit_error(process: subprocess.Popen[Any], log_path: Path | None) -> ExternalCodeError:
+    """One-line error for an OpenFOAM process that ended: status and its FatalError text.
+
+    Parameters
+    ----------
+    process : subprocess.Popen
+        The ended solver process.
+    log_path : pathlib.Path or None
+        Its log (stdout + stderr); the first FOAM FATAL ERROR paragraph is quoted.
+
+    Returns
+    -------
+    ExternalCodeError
+        To be raised by the caller.
+    """
+    status = process.poll()
+    detail = ""
+    if log_path is not None and Path(log_path).is_file():
+        lines = Path(log_path).read_text(errors="replace").splitlines()
+        for i, line in enumerate(lines):
+            if _FATAL.search(line):
+                chunk = [ln.strip() for ln in lines[i + 1:i + 6] if ln.strip() and not ln.startswith("    From")]
+                detail = " ".join(chunk[:2])
+                break
+        if not detail:
+            tail = [ln.strip() for ln in lines[-3:] if ln.strip()]
+            detail = " | ".join(tail)
+    where = f" (log {log_path})" if log_path else ""
+    return ExternalCodeError(f"OpenFOAM exited with status {status}{where}: {detail or 'no error text'}")
+
+
+class FoamExchange:
+    """Listening end of the OpenFOAM exchange for one run.
+
+    Parameters
+    ----------
+    transport : {"unix", "tcp", "file"}
+        How messages travel (see the module notes).
+    folder : str or pathlib.Path
+        Run folder: holds the socket (``coupler.sock``) or the message folder (``exchange``).
+    n_ranks : int
+        MPI ranks of the solver; one connection each.
+    timeout : float
+        Longest wait for OpenFOAM [s]; also written into the function object, so that a dead
+        Python end stops OpenFOAM after the same time.
+    fields : sequence of str
+        What OpenFOAM sends each step (``p`` or ``p_rgh``, ``U``, ``rho``, ``forceDensity``,
+        or any volScalarField / volVectorField of the solver).
+    """
+
+    def __init__(
+        self,
+        transport: str,
+        folder: str | os.PathLike[str],
+        n_ranks: int = 1,
+        timeout: float = 30.0,
+        fields: Sequence[str] = DEFAULT_FIELDS,
+    ) -> None:
+        if transport not in TRANSPORTS:
+            raise CouplerError(f"coupling.transport: unknown transport {transport!r}; valid: {', '.join(TRANSPORTS)}")
+        if n_ranks < 1:
+            raise CouplerError(f"coupling.ranks: must be >= 1, got {n_ranks}")
+        if not timeout > 0:
+            raise CouplerError(f"exchange timeout: must be > 0 s, got {timeout}")
+        self.transport = transport
+        self.folder = Path(folder).resolve()
+        self.n_ranks = int(n_ranks)
+        self.timeout = float(timeout)
+        self.fields = tuple(fields)
+        self._process: subprocess.Popen[Any] | None = None
+        self._log: Path | None = None
+        self._ranks: list[_Rank] = []
+        self._geometry: FoamGeometry | None = None
+        self._sparse: set[str] = set()
+        self._listener: socket.socket | None = None
+        self.port = 0
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if transport == "unix":
+            self.address = str(self.folder / "coupler.sock")
+            if len(self.address) > 100:
+                raise CouplerError(f"{self.address}: socket path longer than 100 characters; use a shorter run folder")
+            if os.path.exists(self.address):
+                os.unlink(self.address)
+            self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            self._listener.bind(self.address)
+            self._listener.listen(self.n_ranks)
+        elif transport == "tcp":
+            self.address = "127.0.0.1"
+            self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self._listener.bind(("127.0.0.1", 0))
+            self._listener.listen(self.n_ranks)
+            self.port = int(self._listener.getsockname()[1])
+        else:
+            exchange_dir = self.folder / "exchange"
+            exchange_dir.mkdir(exist_ok=True)
+            for stale in exchange_dir.glob("*.msg*"):
+                stale.unlink()
+            self.address = str(exchange_dir)
+
+    # -- set-up ------------------------------------------------------------------------------
+
+    def function_object(self, plugin: str | os.PathLike[str], peer_pid: int | None = None) -> dict[str, Any]:
+        """The ``couplerExchange`` entry for ``controlDict``'s ``functions`` dictionary.
+
+        Parameters
+        ----------
+        plugin : path
+            Absolute path of ``libcouplerFoam.so``.
+        peer_pid : int, optional
+            Process OpenFOAM watches in file mode (default: this process).
+
+        Returns
+        -------
+        dict
+            Keyword -> value, in the form :mod:`coupler.foam.dictionary` writes.
+        """
+        return {
+            "type": "couplerExchange",
+            "libs": [f'"{Path(plugin).resolve()}"'],
+            "transport": self.transport,
+            "address": f'"{self.address}"',
+            "port": self.port,
+            "timeout": self.timeout,
+            "peerPid": os.getpid() if peer_pid is None else int(peer_pid),
+            "fields": list(self.fields),
+        }
+
+    def function_object_text(self, plugin: str | os.PathLike[str], peer_pid: int | None = None,
+                             name: str = "coupler") -> str:
+        """The same entry as OpenFOAM dictionary text (for hand-written controlDicts)."""
+        body = []
+        for key, value in self.function_object(plugin, peer_pid).items():
+            if isinstance(value, list):
+                value = "(" + " ".join(str(v) for v in value) + ")"
+            body.append(f"        {key} {value};")
+        return f"    {name}\n    {{\n" + "\n".join(body) + "\n    }\n"
+
+    def attach(self, process: subprocess.Popen[Any] | None, log_path: str | os.PathLike[str] | None = None) -> None:
+        """Watch the solver process: its end is reported while this end waits."""
+        self._process = process
+        self._log = Path(log_path) if log_path is not None else None
+
+    # -- waiting ------------------------------------------------------------------------------
+
+    def _check_process(self) -> None:
+        if self._process is not None and self._process.poll() is not None:
+            raise foam_exit_error(self._process, self._log)
+        for rank in self._ranks:
+            if rank.pid > 0 and self._process is None and not _pid_alive(rank.pid):
+                raise ExternalCodeError(f"OpenFOAM rank {rank.rank} (pid {rank.pid}) is gone")
+
+    def _silent(self, what: str) -> ExternalCodeError:
+        return ExternalCodeError(f"OpenFOAM silent for {self.timeout:g} s while coupler waited for {what} "
+                                 f"(exchange timeout)")
+
+    def _recv_exact(self, sock: socket.socket, n: int, what: str) -> memoryview:
+        buf = bytearray(n)
+        view = memoryview(buf)
+        got = 0
+        deadline = time.monotonic() + self.timeout
+        sock.settimeout(0.2)
+        while got < n:
+            try:
+                k = sock.recv_into(view[got:], n - got)
+            except TimeoutError:
+                self._check_process()
+                if time.monotonic() > deadline:
+                    raise self._silent(what) from None
+                continue
+            if k == 0:
+                self._check_process()
+                if self._process is not None:
+                    try:
+                        self._process.wait(timeout=min(5.0, self.timeout))
+                    except subprocess.TimeoutExpired:
+                        pass
+                    self._check_process()
+                raise ExternalCodeError(f"OpenFOAM closed the exchange connection while coupler waited for {what}")
+            got += k
+            deadline = time.monotonic() + self.timeout
+        return view
+
+    def _receive_message(self, rank: _Rank, what: str) -> tuple[int, dict[str, str], memoryview]:
+        if self.transport == "file":
+            name = Path(self.address) / f"to_py.{rank.rank}.{rank.recv_seq}.msg"
+            start = time.monotonic()
+            spins = 0
+            while True:
+                try:
+                    data = memoryview(name.read_bytes())
+                    break
+                except FileNotFoundError:
+                    waited = time.monotonic() - start
+                    spins += 1
+                    if spins % 64 == 0:
+                        self._check_process()
+                    if waited > self.timeout:
+                        self._check_process()
+                        raise self._silent(what) from None
+                    time.sleep(2e-5 if waited < 0.01 else 1e-3)
+            name.unlink()
+            header = data[:_HEADER.size]
+            body = data[_HEADER.size:]
+        else:
+            assert rank.sock is not None
+            header = self._recv_exact(rank.sock, _HEADER.size, what)
+            body = None
+        magic, mtype, payload, meta_len = _HEADER.unpack(header)
+        if magic != _MAGIC or meta_len + 8 > payload:
+            raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: malformed exchange message (protocol mismatch)")
+        if body is None:
+            assert rank.sock is not None
+            body = self._recv_exact(rank.sock, payload - 8, what)
+        elif len(body) != payload - 8:
+            raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: truncated exchange message")
+        rank.recv_seq += 1
+        meta = _parse_meta(bytes(body[:meta_len]).decode())
+        return mtype, meta, body[meta_len:]
+
+    def _send_message(self, rank: _Rank, mtype: int, parts: Sequence[bytes | memoryview]) -> None:
+        payload = 8 + sum(memoryview(p).nbytes for p in parts)
+        header = _HEADER.pack(_MAGIC, mtype, payload, 0)
+        if self.transport == "file":
+            final = Path(self.address) / f"to_of.{rank.rank}.{rank.send_seq}.msg"
+            tmp = final.with_name(final.name + ".tmp")
+            with open(tmp, "wb") as handle:
+                handle.write(header)
+                for part in parts:
+                    handle.write(part)
+            os.replace(tmp, final)
+        else:
+            assert rank.sock is not None
+            try:
+                rank.sock.sendall(header)
+                for part in parts:
+                    rank.sock.sendall(part)
+            except (BrokenPipeError, ConnectionResetError):
+                self._check_process()
+                raise ExternalCodeError("OpenFOAM closed the exchange connection while coupler sent to it") from None
+        rank.send_seq += 1
+
+    # -- protocol ------------------------------------------------------------------------------
+
+    def accept(self) -> FoamGeometry:
+        """Wait for every rank's HELLO; return the assembled mesh geometry.
+
+        Raises
+        ------
+        ExternalCodeError
+            If OpenFOAM ends or stays silent for ``timeout`` seconds first.
+        """
+        hellos: dict[int, tuple[_Rank, dict[str, str], memoryview]] = {}
+        if self.transport == "file":
+            for r in range(self.n_ranks):
+                rank = _Rank(rank=r, n_cells=0, cells=np.zeros(0, np.int64), pid=0)
+                mtype, meta, data = self._receive_message(rank, "its first message (HELLO)")
+                hellos[r] = (rank, meta, data) if mtype == HELLO else self._protocol(mtype, HELLO)
+        else:
+            assert self._listener is not None
+            selector = selectors.DefaultSelector()
+            selector.register(self._listener, selectors.EVENT_READ)
+            deadline = time.monotonic() + self.timeout
+            while len(hellos) < self.n_ranks:
+                if not selector.select(timeout=0.2):
+                    self._check_process()
+                    if time.monotonic() > deadline:
+                        raise self._silent(f"{self.n_ranks - len(hellos)} rank(s) to connect")
+                    continue
+                conn, _ = self._listener.accept()
+                if self.transport == "tcp":
+                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                rank = _Rank(rank=-1, n_cells=0, cells=np.zeros(0, np.int64), pid=0, sock=conn)
+                mtype, meta, data = self._receive_message(rank, "HELLO")
+                if mtype != HELLO:
+                    self._protocol(mtype, HELLO)
+                rank.rank = int(meta["rank"])
+                hellos[rank.rank] = (rank, meta, data)
+            selector.close()
+        n_global = int(next(iter(hellos.values()))[1]["nGlobalCells"])
+        centres = np.full((n_global, 3), np.nan)
+        volumes = np.full(n_global, np.nan)
+        widths: dict[str, int] = {}
+        pids = []
+        self._ranks = []
+        for r in range(self.n_ranks):
+            if r not in hellos:
+                raise ExternalCodeError(f"OpenFOAM rank {r} did not connect")
+            rank, meta, data = hellos[r]
+            if int(meta.get("nProcs", -1)) != self.n_ranks:
+                raise ExternalCodeError(f"OpenFOAM runs on {meta.get('nProcs')} ranks, coupler expected {self.n_ranks}")
+            n = int(meta["nCells"])
+            arr = np.frombuffer(data, dtype=np.uint8)
+            c = arr[:24 * n].view(np.float64).reshape(n, 3)
+            v = arr[24 * n:32 * n].view(np.float64)
+            cells = arr[32 * n:40 * n].view(np.int64).copy()
+            centres[cells] = c
+            volumes[cells] = v
+            rank.n_cells, rank.cells, rank.pid = n, cells, int(meta.get("pid", 0))
+            widths = {w.split(":")[0]: w.split(":")[1] for w in meta.get("fields", "").split()}
+            pids.append(rank.pid)
+            self._ranks.append(rank)
+        if np.isnan(volumes).any():
+            raise ExternalCodeError("OpenFOAM ranks did not cover every cell (cellProcAddressing mismatch)")
+        self._sparse = {name for name, w in widths.items() if w.endswith("s")}
+        self._geometry = FoamGeometry(centres=centres, volumes=volumes, n_ranks=self.n_ranks,
+                                      field_widths={name: int(w.rstrip("s")) for name, w in widths.items()},
+                                      pids=tuple(pids))
+        return self._geometry
+
+    @staticmethod
+    def _protocol(got: int, expected: int) -> Any:
+        raise ExternalCodeError(f"OpenFOAM sent message type {got}, coupler expected {expected}")
+
+    def send_solid(self, alpha: npt.ArrayLike, solid_velocity: npt.ArrayLike) -> None:
+        """Send the solid of the next step to every rank.
+
+        Parameters
+        ----------
+        alpha : array (N,)
+            Solid volume fraction of each cell [-], in [0, 1].
+        solid_velocity : array (N, 3)
+            Rigid solid velocity in each cell [m/s] (u_s = v_G + omega x (x - x_G), Eq. (A.3.61)).
+        """
+        geo = self._require_geometry()
+        a = np.ascontiguousarray(alpha, dtype=np.float64)
+        us = np.ascontiguousarray(solid_velocity, dtype=np.float64)
+        if a.shape != (geo.n_cells,) or us.shape != (geo.n_cells, 3):
+            raise CouplerError(f"send_solid: alpha {a.shape} and Us {us.shape} must be ({geo.n_cells},) and "
+                               f"({geo.n_cells}, 3)")
+        for rank in self._ranks:
+            if self.n_ranks == 1:
+                parts: list[bytes | memoryview] = [memoryview(a).cast("B"), memoryview(us).cast("B")]
+            else:
+                parts = [a[rank.cells].tobytes(), us[rank.cells].tobytes()]
+            self._send_message(rank, SOLID, parts)
+
+    def stop(self) -> None:
+        """Ask OpenFOAM to write its fields and end (instead of the next :meth:`send_solid`)."""
+        self._require_geometry()
+        for rank in self._ranks:
+            self._send_message(rank, STOP, [])
+
+    def receive(self) -> FoamState | None:
+        """Wait for the state after the next step; ``None`` when OpenFOAM reached its end time.
+
+        Raises
+        ------
+        ExternalCodeError
+            If OpenFOAM ends with an error or stays silent for ``timeout`` seconds.
+        """
+        geo = self._require_geometry()
+        fields = {name: (np.zeros if name in self._sparse else np.empty)((geo.n_cells,) if w == 1 else
+                                                                           (geo.n_cells, w))
+                  for name, w in geo.field_widths.items()}
+        meta0: dict[str, str] = {}
+        step = exchange = 0.0
+        ended = 0
+        for rank in self._ranks:
+            mtype, meta, data = self._receive_message(rank, "the state after a time step")
+            if mtype == END:
+                ended += 1
+                continue
+            if mtype != STATE:
+                self._protocol(mtype, STATE)
+            meta0 = meta0 or meta
+            step = max(step, float(meta.get("stepSeconds", 0.0)))
+            exchange = max(exchange, float(meta.get("exchangeSeconds", 0.0)))
+            raw = np.frombuffer(data, dtype=np.uint8)
+            offset = 0
+            for name, w in geo.field_widths.items():
+                if name in self._sparse:
+                    # count, local cell indices, values: only the cells with alpha.solid > 0
+                    m = int(raw[offset:offset + 8].view(np.int64)[0])
+                    local = raw[offset + 8:offset + 8 + 8 * m].view(np.int64)
+                    offset += 8 + 8 * m
+                    vals = raw[offset:offset + 8 * m * w].view(np.float64).reshape((m,) + fields[name].shape[1:])
+                    fields[name][rank.cells[local]] = vals
+                    offset += 8 * m * w
+                    continue
+                k = rank.n_cells * w
+                chunk = raw[offset:offset + 8 * k].view(np.float64)
+                if self.n_ranks == 1:
+                    fields[name] = chunk.reshape(fields[name].shape)
+                else:
+                    fields[name][rank.cells] = chunk.reshape((rank.n_cells,) + fields[name].shape[1:])
+                offset += 8 * k
+            if offset != raw.size:
+                raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: state of {raw.size} bytes, expected {offset}")
+        if ended:
+            if ended != self.n_ranks:
+                raise ExternalCodeError(f"{ended} of {self.n_ranks} OpenFOAM ranks ended, the others did not")
+            return None
+        return FoamState(time=float(meta0["time"]), delta_t=float(meta0["deltaT"]),
+                         time_index=int(meta0["timeIndex"]), fields=fields, step_seconds=step,
+                         exchange_seconds=exchange)
+
+    def _require_geometry(self) -> FoamGeometry:
+        if self._geometry is None:
+            raise CouplerError("exchange: accept() must come first (no OpenFOAM connected yet)")
+        return self._geometry
+
+    def close(self) -> None:
+        """Close the connections and remove the socket file."""
+        for rank in self._ranks:
+            if rank.sock is not None:
+                rank.sock.close()
+                rank.sock = None
+        if self._listener is not None:
+            self._listener.close()
+            self._listener = None
+            if self.transport == "unix" and os.path.exists(self.address):
+                os.unlink(self.address)
+
+    def __enter__(self) -> FoamExchange:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # A zombie still answers kill(0); its /proc state says it has ended.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ", 1)[1][0] != "Z"
+    except (OSError, IndexError):
+        return True
