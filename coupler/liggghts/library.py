@@ -217,6 +217,8 @@ class LiggghtsLibrary:
         lib.lammps_file.restype = None
         lib.lammps_close.argtypes = [ctypes.c_void_p]
         lib.lammps_close.restype = None
+        lib.lammps_extract_compute.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_int]
+        lib.lammps_extract_compute.restype = ctypes.c_void_p
         lib.lammps_get_natoms.argtypes = [ctypes.c_void_p]
         lib.lammps_get_natoms.restype = ctypes.c_int
         self._to_of = getattr(lib, _DATA_TO_OF)
@@ -307,6 +309,44 @@ class LiggghtsLibrary:
             self._registered.add(name)
         rows = (ctypes.POINTER(ctypes.c_double) * 1)(data.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
         self._from_of(name.encode(), b"vector-multisphere", self._handle, ctypes.cast(rows, ctypes.c_void_p), b"double")
+
+    def atom_body(self) -> npt.NDArray[np.int64]:
+        """Body tag (1-based) of every sphere, in atom-tag order (-1: a sphere of no body)."""
+        n = self.n_atoms
+        buffer = np.zeros((max(n, 1), 1), dtype=np.int32)
+        rows = (ctypes.POINTER(ctypes.c_int) * 1)(buffer.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+        pointer = ctypes.c_void_p(ctypes.addressof(rows))
+        self._to_of(b"body", b"scalar-atom", self._handle, ctypes.byref(pointer), b"int")
+        return buffer[:n, 0].astype(np.int64)
+
+    def compute_scalar(self, compute: str) -> float:
+        """The global scalar of a compute (evaluated now if it was not this step)."""
+        pointer = self._lib.lammps_extract_compute(self._handle, compute.encode(), 0, 0)
+        if not pointer:
+            raise ExternalCodeError(f"LIGGGHTS: no global scalar from compute '{compute}'")
+        return float(ctypes.cast(pointer, ctypes.POINTER(ctypes.c_double))[0])
+
+    def contacts(self) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+        """Sphere-sphere contacts of the last force evaluation (needs ``write_input(contacts=True)``).
+
+        Returns
+        -------
+        atoms : (M, 2) int array
+            Atom tags of the two spheres.
+        force : (M, 3) array
+            Force on the first sphere (N).
+        point : (M, 3) array
+            Contact point (m).
+        """
+        mean = self.compute_scalar("contacts_mean")
+        count = int(round(self.compute_scalar("contacts_sum") / mean)) if mean > 0.0 else 0
+        if count == 0:
+            return np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+        pointer = self._lib.lammps_extract_compute(self._handle, b"contacts", 2, 2)
+        rows = ctypes.cast(pointer, ctypes.POINTER(ctypes.POINTER(ctypes.c_double)))
+        # the rows of a LAMMPS local array are one contiguous block of 15 columns
+        table = np.ctypeslib.as_array(rows[0], shape=(count, 15)).copy()
+        return table[:, 6:8].astype(np.int64), table[:, 9:12], table[:, 12:15]
 
     def body_vector(self, name: str) -> FloatArray:
         """A per-body vector of ``fix multisphere`` in tag order, (N, 3)."""

@@ -38,6 +38,7 @@ def open_session(
     dt: float | None = None,
     mass_properties: str = "exact",
     thermo_every: int = 1000,
+    contacts: bool = False,
 ) -> tuple[LiggghtsWorker, LiggghtsInput]:
     """Write the input into ``work_dir`` and start a worker with the scene's bodies inserted.
 
@@ -47,7 +48,8 @@ def open_session(
         The worker (call ``advance``, ``state``, ``set_fluid_loads``, ``close``) and the input.
     """
     work = Path(work_dir)
-    inp = write_input(case, work, bodies=bodies, dt=dt, mass_properties=mass_properties, thermo_every=thermo_every)
+    inp = write_input(case, work, bodies=bodies, dt=dt, mass_properties=mass_properties, thermo_every=thermo_every,
+                      contacts=contacts)
     b = inp.bodies
     moments = np.array([g.principal_moments for g in b.templates])[b.class_index] if b.count else np.zeros((0, 3))
     worker = LiggghtsWorker(
@@ -109,7 +111,9 @@ def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
     """Run an external DEM-only scene on LIGGGHTS into ``out_dir``.
 
     Writes ``out_dir/results.h5`` (layout of :mod:`coupler.results`: poses, velocities,
-    angular velocities, contact force per body, exit times), ``out_dir/vtk/grains.pvd``
+    angular velocities, contact force per body, exit times and, with ``output.contacts``,
+    the sphere-sphere contacts of each frame: LIGGGHTS 3.8 does not list contacts with
+    primitive walls), ``out_dir/vtk/grains.pvd``
     when ``output.vtk``, and keeps LIGGGHTS's input, log and screen files in
     ``out_dir/liggghts/``.
 
@@ -158,11 +162,12 @@ def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
     exited = np.zeros(bodies.count, dtype=bool)
     frozen: dict[str, FloatArray] = {}
     fluid_force = np.zeros((bodies.count, 3))
-    worker, _ = open_session(case, out / "liggghts", bodies=bodies, dt=dt)
+    record_contacts = case.output.contacts
+    worker, _ = open_session(case, out / "liggghts", bodies=bodies, dt=dt, contacts=record_contacts)
     started = time.perf_counter()
     try:
         with ResultsWriter(out / "results.h5", backend="external:liggghts", case_toml=case.source_text,
-                           bodies=meta, contacts=False, attrs={"dem_dt": dt}) as writer:
+                           bodies=meta, contacts=record_contacts, attrs={"dem_dt": dt}) as writer:
 
             def frame(k: int) -> dict[str, FloatArray]:
                 state = worker.call("state")
@@ -181,7 +186,8 @@ def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
                 for name, values in frozen.items():
                     series[name][exited] = values[exited]
                 contact[exited] = 0.0
-                writer.write_frame(t, contact_force=contact, **series)
+                pairs = worker.call("contacts") if record_contacts else None
+                writer.write_frame(t, contact_force=contact, contacts=pairs, **series)
                 if pvd is not None:
                     centres, radii = sphere_centres(bodies, series["position"], series["quaternion"])
                     owner = np.repeat(np.arange(bodies.count), [len(bodies.templates[int(c)].radii)

@@ -117,6 +117,7 @@ class LiggghtsSession:
             velocity=np.vstack([np.asarray(velocity, np.float64), zeros]),
             angular_momentum=np.vstack([lmom, zeros]),
         )
+        self._atom_body: np.ndarray | None = None
         self._force = np.zeros((self.n + self.n_fixed, 3))
         self._torque = np.zeros((self.n + self.n_fixed, 3))
 
@@ -150,6 +151,32 @@ class LiggghtsSession:
         self._force[: self.n] = np.asarray(force, dtype=np.float64).reshape(self.n, 3)
         self._torque[: self.n] = np.asarray(torque, dtype=np.float64).reshape(self.n, 3)
         self.lib.set_fluid_loads(self._force, self._torque, dt=self.dt)
+
+    def contacts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Contacts between spheres of different bodies, in our body indices.
+
+        Returns
+        -------
+        body_pair : (M, 2) int array
+            Our body indices; -1 for the fixed bed. (Contacts with primitive walls are
+            not listed by LIGGGHTS 3.8.)
+        force : (M, 3) array
+            Force on the first body of the pair (N).
+        point : (M, 3) array
+            Contact point (m).
+        """
+        atoms, force, point = self.lib.contacts()
+        if self._atom_body is None or len(self._atom_body) != self.lib.n_atoms:
+            self._atom_body = self.lib.atom_body()
+        pair = self._atom_body[atoms - 1] - 1
+        pair[pair >= self.n] = -1
+        keep = pair[:, 0] != pair[:, 1]
+        pair, force, point = pair[keep], force[keep], point[keep]
+        # a moving body first
+        swap = pair[:, 0] < 0
+        pair[swap] = pair[swap][:, ::-1]
+        force[swap] = -force[swap]
+        return pair, force, point
 
     def stop(self, bodies: npt.ArrayLike) -> None:
         """Set the velocity and angular momentum of the given bodies (our indices) to zero."""

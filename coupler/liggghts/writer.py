@@ -69,6 +69,14 @@ PRIME_SEEDS = (15485863, 32452843, 49979687, 67867967, 86028121, 104395301, 1229
 #: two-sphere template (LIGGGHTS's multisphere templates need at least two spheres).
 INNER_SPHERE_FRACTION = 1.0e-3
 
+#: Computes of the contact list: columns 1-6 positions, 7-9 atom ids (i, j, periodic flag),
+#: 10-12 force on i, 13-15 contact point; sum / mean of the id column = number of rows.
+CONTACT_COMPUTES = (
+    "compute         contacts all pair/gran/local pos id force contactPoint\n"
+    "compute         contacts_sum all reduce sum c_contacts[7]\n"
+    "compute         contacts_mean all reduce ave c_contacts[7]"
+)
+
 #: Mass of a fixed bed body in multiples of the heaviest grain.
 BED_MASS_FACTOR = 1.0e12
 
@@ -301,6 +309,7 @@ def write_input(
     mass_properties: str = "exact",
     thermo_every: int = 1000,
     dt: float | None = None,
+    contacts: bool = False,
 ) -> LiggghtsInput:
     """Write the LIGGGHTS input of a DEM scene into ``work_dir``.
 
@@ -318,6 +327,10 @@ def write_input(
         Thermo output interval (steps) in the log.
     dt : float, optional
         DEM step (s); default :func:`dem_time_step`. A given step may only be shorter.
+    contacts : bool
+        Define the computes that list sphere-sphere contacts (``compute pair/gran/local``
+        with positions, ids, force and contact point, and two reductions whose ratio
+        is the number of contacts).
 
     Returns
     -------
@@ -435,6 +448,7 @@ def write_input(
         "templates": "\n".join(template_lines),
         "insertions": "\n".join(insertion_lines),
         "thermo": str(int(thermo_every)),
+        "contacts": CONTACT_COMPUTES if contacts else "",
     }
     template_path = Path(os.environ.get("COUPLER_LIGGGHTS_TEMPLATES", TEMPLATE_DIR)) / "in.clumps"
     try:

@@ -19,6 +19,7 @@ from conftest import CASES, REPO, require, require_liggghts
 
 from coupler.case import load_case
 from coupler.liggghts.run import settled_height
+from coupler.placement import initial_bodies
 from coupler.results import ResultsReader
 from coupler.runner import run_case
 
@@ -39,6 +40,10 @@ SMALL_POUR = [
 def _velocities(out):
     with ResultsReader(out / "results.h5") as r:
         return r.time, r.bodies("velocity"), r.bodies("position")
+
+
+def _velocities_last_position(pour):
+    return pour[2][2][-1]
 
 
 def _restitution(v):
@@ -69,6 +74,9 @@ def test_cli_external_dem_run_writes_the_results_layout(tmp_path):
         assert r.bodies("diameter").shape == (2,)
         assert np.all(np.isnan(r.bodies("exit_time")))
         assert r.class_names == ["D50"]
+        # output.contacts (default on): a contact list per frame; the pair is apart at the end
+        pair, force, point = r.contacts(r.n_frames - 1)
+        assert pair.shape == (0, 2) and force.shape == (0, 3) and point.shape == (0, 3)
     assert (out / "liggghts" / "log.liggghts").is_file()
     assert (out / "vtk" / "grains.pvd").is_file()
 
@@ -118,11 +126,15 @@ def small_pour(tmp_path_factory):
     out = tmp_path_factory.mktemp("pour") / "liggghts"
     case = load_case(CASES / "bed_pour.toml", overrides=["coupling.backend=external", *SMALL_POUR])
     summary = run_case(case, out)
-    return case, summary, _velocities(out)
+    with ResultsReader(out / "results.h5") as r:
+        last = r.n_frames - 1
+        contacts = r.contacts(last)
+        contact_force = r.bodies("contact_force")[last]
+    return case, summary, _velocities(out), contacts, contact_force
 
 
 def test_small_bed_pour_conserves_bodies_and_settles(small_pour):
-    case, summary, (t, v, p) = small_pour
+    case, summary, (t, v, p), _, _ = small_pour
     n = case.grains.count
     assert summary["bodies"] == n and summary["exited"] == 0
     assert p.shape == (len(t), n, 3) and np.all(np.isfinite(p))
@@ -137,9 +149,42 @@ def test_small_bed_pour_conserves_bodies_and_settles(small_pour):
     assert 0.03 < height < 0.15
 
 
+def test_settled_pour_contacts_balance_the_body_forces(small_pour):
+    """At rest, contact_force of each body = its listed grain-grain contacts + wall forces.
+
+    Primitive walls are not listed, so the difference is the walls' share: for a body out
+    of reach of the side walls only the floor remains, which pushes up and holds by
+    friction at most mu times that (Coulomb).
+    """
+    case, _, _, (pair, force, point), contact_force = small_pour
+    n = case.grains.count
+    assert len(pair) > n / 2
+    assert pair.min() >= 0 and pair.max() < n and np.all(pair[:, 0] != pair[:, 1])
+    lo, hi = np.array(case.domain.lower), np.array(case.domain.upper)
+    assert np.all(point > lo - 1e-9) and np.all(point < hi + 1e-9)
+    listed = np.zeros((n, 3))
+    np.add.at(listed, pair[:, 0], force)
+    np.add.at(listed, pair[:, 1], -force)
+    walls = contact_force - listed
+    bodies = initial_bodies(case)
+    reach = np.array([g.bounding_radius for g in bodies.templates])[bodies.class_index]
+    position = _velocities_last_position(small_pour)
+    inner = np.all((position[:, :2] - lo[:2] > reach[:, None]) & (hi[:2] - position[:, :2] > reach[:, None]), axis=1)
+    weight = 9.81 * min(g.mass for g in bodies.templates)
+    normal = walls[inner, 2]
+    tangential = np.linalg.norm(walls[inner, :2], axis=1)
+    mu = case.contact.mu_wall
+    print(f"{int(inner.sum())} bodies clear of the side walls: floor share z in "
+          f"[{normal.min():.3e}, {normal.max():.3f}] N, largest |F_t| / (mu F_n) "
+          f"{np.max(tangential / np.maximum(mu * normal, 1e-300), initial=0.0, where=normal > 1e-3 * weight):.3f}")
+    assert inner.sum() >= 10
+    assert normal.min() > -1e-6 * weight
+    assert np.all(tangential <= mu * np.maximum(normal, 0.0) * (1.0 + 1e-6) + 1e-6 * weight)
+
+
 def test_small_bed_pour_same_on_both_paths(small_pour, tmp_path):
     _require_native()
-    case, summary, (_, _, p_l) = small_pour
+    case, summary, (_, _, p_l), _, _ = small_pour
     native = load_case(CASES / "bed_pour.toml", overrides=["coupling.backend=native", *SMALL_POUR])
     run_case(native, tmp_path / "native")
     _, _, p_n = _velocities(tmp_path / "native")
