@@ -141,3 +141,41 @@ def test_channel_flow_body_force_on_pimplefoam(tmp_path: Path) -> None:
     # walls of a 0.08 m gap with nu = 1e-5 m2/s remove a few percent of a t in 1 s
     assert np.all(mean_u[1:] <= a * t[1:] * (1 + 1e-6))
     assert np.all(mean_u[1:] > 0.95 * a * t[1:])
+
+
+# Martin & Moyce (1952), Phil. Trans. R. Soc. A 244, Fig. 3: surge front of a collapsing column of
+# width a and height 2a, Z = z/a against T = t sqrt(2 g / a); the a = 2.25 in (0.05715 m) series, as
+# tabulated in /work/shared/reference/dam_break_martin_moyce_1952.csv (copied here, the tests do not
+# read /work/shared).
+MARTIN_MOYCE = np.array([
+    [0.832, 1.217], [1.219, 1.474], [1.997, 2.292], [2.547, 2.995], [3.345, 4.134], [4.034, 4.944],
+])
+
+
+def test_dam_break_front_against_martin_moyce(tmp_path: Path) -> None:
+    """cases/dam_break.toml (a = 0.1 m) on interFoam at 0.005 m cells (a / dx = 20), adaptive dt.
+
+    The front speed dZ/dT between T = 1.4 and 2.8 (t = 0.1 and 0.2 s) matches the experiment to
+    10 %; the simulated front leads the measured one by less than 0.45 a, the known lag of the
+    experiment's release (simulations of this test typically lead by 0.2-0.4 a).
+    """
+    require_openfoam()
+    a, dx = 0.1, 0.005
+    case = load_case(CASES / "dam_break.toml", overrides=(
+        f"domain.cell_size={dx}", "time.end=0.2", "output.interval=0.1", "coupling.backend=external",
+        "output.vtk=false"))
+    run_foam(case, tmp_path / "mm")
+    with ResultsReader(tmp_path / "mm" / "results.h5") as reader:
+        t = reader.fluid_time
+        x = reader.fluid_coordinates[0]
+        bottom = reader.fluid("alpha_water")[:, :, 0, 0]  # the row of cells on the floor
+    front = np.array([x[np.flatnonzero(row > 0.5).max()] + 0.5 * dx for row in bottom]) / a
+    T = t * np.sqrt(2 * 9.81 / a)
+    np.testing.assert_allclose(T, [0.0, 1.4007, 2.8014], rtol=1e-4, atol=0)
+    assert front[0] == 1.0
+    measured = np.interp(T[1:], MARTIN_MOYCE[:, 0], MARTIN_MOYCE[:, 1])
+    speed_sim = (front[2] - front[1]) / (T[2] - T[1])
+    speed_exp = (measured[1] - measured[0]) / (T[2] - T[1])
+    assert abs(speed_sim / speed_exp - 1.0) < 0.10
+    lead = front[1:] - measured
+    assert np.all(lead > 0.0) and np.all(lead < 0.45)
