@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -99,7 +98,7 @@ def write_box_case(
     initial_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
     alpha_solid: npt.NDArray[np.float64] | None = None,
     solid_velocity: npt.NDArray[np.float64] | None = None,
-    write_fields: Sequence[str] = (),
+    p_max_iter: int = 50,
 ) -> BoxCase:
     """Write the case folder ``root`` and run blockMesh; returns a :class:`BoxCase`."""
     root.mkdir(parents=True, exist_ok=True)
@@ -146,7 +145,7 @@ snGradSchemes { default corrected; }
 solvers
 {{
 {alpha_solver}
-    "(pcorr|{p_name}).*" {{ solver GAMG; smoother DIC; tolerance 1e-7; relTol 0.01; maxIter 50; }}
+    "(pcorr|{p_name}).*" {{ solver GAMG; smoother DIC; tolerance 1e-7; relTol 0.01; maxIter {p_max_iter}; }}
     "U.*" {{ solver smoothSolver; smoother symGaussSeidel; tolerance 1e-10; relTol 0; }}
 }}
 PIMPLE {{ momentumPredictor no; nOuterCorrectors 1; nCorrectors 2; nNonOrthogonalCorrectors 0;

@@ -1,0 +1,179 @@
+"""The coupler plugin inside the real OpenFOAM (Debian v1912): reset fvOption and force density.
+
+Cases are small closed boxes written by ``foam_box_case`` and run by the stock interFoam,
+which loads ``libcouplerFoam.so`` by absolute path.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coupler.foam.exchange import FoamExchange
+from coupler.foam.fields import read_field
+from coupler.foam.setup import plugin_library_path, plugin_sources_hash, plugin_status
+from tests.integration.foam_box_case import BoxCase, foam_env, require_openfoam, run_foam, write_box_case
+
+pytestmark = pytest.mark.openfoam
+
+RHO_SOLID = 2650.0  # kg/m3
+RHO_WATER = 998.2  # kg/m3
+RHO_AIR = 1.204  # kg/m3, as foam_box_case writes it
+G = 9.81  # m/s2
+
+
+@pytest.fixture(scope="module")
+def plugin() -> Path:
+    require_openfoam()
+    return plugin_library_path()
+
+
+def _block(case: BoxCase, centre: tuple[float, float, float], half: float) -> np.ndarray:
+    return np.all(np.abs(case.centres - np.array(centre)) < half, axis=1)
+
+
+def _latest(case: BoxCase, name: str) -> np.ndarray:
+    times = sorted((p for p in case.root.iterdir() if p.is_dir() and p.name.replace(".", "").isdigit()
+                    and p.name != "0"), key=lambda p: float(p.name))
+    return read_field(times[-1] / name).internal_values(case.n_cells)
+
+
+def test_status_reports_built_plugin(plugin: Path) -> None:
+    status = plugin_status()
+    assert status["plugin_built"] and status["plugin_up_to_date"], status
+    assert Path(str(status["plugin"])) == plugin
+    assert len(plugin_sources_hash()) == 64
+
+
+def test_full_solid_block_takes_the_solid_velocity(plugin: Path, tmp_path: Path) -> None:
+    """alpha.solid = 1 with Us = (0.1, 0, 0) in still water: U = Us there after one step."""
+    shape, length = (10, 10, 10), (0.1, 0.1, 0.1)
+    case = BoxCase(tmp_path, shape, length)
+    block = _block(case, (0.05, 0.05, 0.04), 0.02)
+    alpha = block.astype(float)
+    us = np.zeros((case.n_cells, 3))
+    us[block] = (0.1, 0.0, 0.0)
+    case = write_box_case(tmp_path, shape, length, plugin, alpha_solid=alpha, solid_velocity=us,
+                          water_level=0.08, rho_solid=RHO_SOLID, rho_fluid=RHO_WATER)
+    assert run_foam(case).returncode == 0, (case.root / "log.interFoam").read_text()[-2000:]
+    u = _latest(case, "U")
+    assert block.sum() == 64
+    assert np.max(np.abs(u[block] - us[block])) <= 1e-10
+    # The still water around it was set moving by the block (the reset is felt by the fluid).
+    assert np.max(np.abs(u[~block])) > 1e-8
+
+
+def test_half_solid_is_the_mass_weighted_mean(plugin: Path, tmp_path: Path) -> None:
+    """alpha = 0.5: U = (rho_s a Us + rho_f (1 - a) U*) / (rho_s a + rho_f (1 - a)), Eq. (A.3.70)."""
+    shape, length = (10, 10, 10), (0.1, 0.1, 0.1)
+    case = BoxCase(tmp_path, shape, length)
+    block = _block(case, (0.05, 0.05, 0.04), 0.02)
+    alpha = np.where(block, 0.5, 0.0)
+    us = np.zeros((case.n_cells, 3))
+    us[block] = (0.1, 0.0, 0.0)
+    case = write_box_case(tmp_path, shape, length, plugin, alpha_solid=alpha, solid_velocity=us,
+                          water_level=0.08, initial_velocity=(0.02, 0.01, 0.0), store_before_reset=True,
+                          rho_solid=RHO_SOLID, rho_fluid=RHO_WATER)
+    assert run_foam(case).returncode == 0, (case.root / "log.interFoam").read_text()[-2000:]
+    u = _latest(case, "U")
+    u_pred = _latest(case, "U.beforeReset")
+    # interFoam's mixture density rho = alpha1 rho1 + (1 - alpha1) rho2 of this step.
+    water = _latest(case, "alpha.water")[:, None]
+    rho_f = water * RHO_WATER + (1 - water) * RHO_AIR
+    a = alpha[:, None]
+    expected = (RHO_SOLID * a * us + rho_f * (1 - a) * u_pred) / (RHO_SOLID * a + rho_f * (1 - a))
+    assert np.max(np.abs(u - expected)) <= 1e-10
+    # Non-trivial: the reset moved the block's velocity by more than 1 cm/s.
+    assert np.min(np.abs(u[block, 0] - u_pred[block, 0])) > 0.01
+
+
+def _sphere_fraction(case: BoxCase, centre: np.ndarray, radius: float, dx: float, sub: int = 8) -> np.ndarray:
+    """Volume fraction of a sphere in each cell by sub x sub x sub point sampling."""
+    alpha = np.zeros(case.n_cells)
+    dist = np.linalg.norm(case.centres - centre, axis=1)
+    half_diag = 0.5 * np.sqrt(3.0) * dx
+    alpha[dist < radius - half_diag] = 1.0
+    cut = np.nonzero(np.abs(dist - radius) <= half_diag)[0]
+    offsets = (np.arange(sub) + 0.5) / sub - 0.5
+    grid = np.stack(np.meshgrid(offsets, offsets, offsets, indexing="ij"), axis=-1).reshape(-1, 3) * dx
+    pts = case.centres[cut, None, :] + grid[None, :, :]
+    alpha[cut] = np.mean(np.linalg.norm(pts - centre, axis=2) < radius, axis=1)
+    return alpha
+
+
+def test_buoyancy_of_a_fixed_sphere(plugin: Path, tmp_path: Path) -> None:
+    """Sum of alpha f V over a fixed sphere in still water = rho_f g V (Archimedes) within 1 %.
+
+    16 cells per diameter; f is the plugin's force density (Eq. (A.3.43)) received over the
+    exchange after one step, the sphere's solid fraction sent by this test.
+    """
+    diameter = 0.04  # m
+    dx = diameter / 16
+    shape = (24, 24, 32)
+    length = (shape[0] * dx, shape[1] * dx, shape[2] * dx)
+    centre = np.array([0.5 * length[0], 0.5 * length[1], 0.035])
+    with FoamExchange("unix", tmp_path / "run", timeout=60.0) as ex:
+        case = write_box_case(tmp_path / "case", shape, length, plugin, steps=1, water_level=0.07,
+                              function_object=ex.function_object_text(plugin), rho_fluid=RHO_WATER)
+        alpha = _sphere_fraction(case, centre, 0.5 * diameter, dx)
+        log = case.root / "log.interFoam"
+        with log.open("w") as handle:
+            proc = subprocess.Popen(["interFoam", "-case", str(case.root)], stdout=handle,
+                                    stderr=subprocess.STDOUT, env=foam_env())
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            np.testing.assert_allclose(geo.centres, case.centres, rtol=0, atol=1e-12)
+            ex.send_solid(alpha, np.zeros((geo.n_cells, 3)))
+            state = ex.receive()
+            assert state is not None
+            ex.send_solid(alpha, np.zeros((geo.n_cells, 3)))
+            assert ex.receive() is None
+            assert proc.wait(timeout=60) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    f = state.fields["forceDensity"]
+    assert np.all(f[alpha == 0] == 0.0)
+    force = np.sum(alpha[:, None] * f * geo.volumes[:, None], axis=0)
+    volume = np.pi * diameter**3 / 6
+    archimedes = RHO_WATER * G * volume
+    print(f"buoyancy: F_z / (rho_f g V) = {force[2] / archimedes:.5f}, alpha volume / V = "
+          f"{np.sum(alpha * geo.volumes) / volume:.5f}")
+    assert abs(force[2] / archimedes - 1) < 0.01, force
+    assert np.max(np.abs(force[:2])) < 1e-3 * archimedes
+
+
+def test_correcting_phi_breaks_boundedness_so_it_is_off(plugin: Path, tmp_path: Path) -> None:
+    """Does making phi consistent with the reset matter?  Measured: yes, and it hurts.
+
+    A solid block moving at 0.1 m/s through water for 20 steps. Blending the face flux phi
+    with the solid's flux (``correctPhi true``) makes phi non-solenoidal, and MULES then
+    carries alpha.water well above 1 (measured 1.077 against 1.006 without); the flow around
+    the block differs by about 20 % of the block speed. The default is therefore off: phi stays
+    the solenoidal flux of the projection and sees the reset at the next pressure corrector.
+    """
+    shape, length = (24, 12, 16), (0.12, 0.06, 0.08)
+    results = {}
+    for correct_phi in (False, True):
+        root = tmp_path / f"correct_phi_{correct_phi}"
+        case = BoxCase(root, shape, length)
+        block = _block(case, (0.04, 0.03, 0.05), 0.0101)
+        us = np.zeros((case.n_cells, 3))
+        us[block] = (0.1, 0.0, 0.0)
+        case = write_box_case(root, shape, length, plugin, alpha_solid=block.astype(float), solid_velocity=us,
+                              water_level=0.075, correct_phi=correct_phi, steps=20, dt=2e-3)
+        assert run_foam(case).returncode == 0, (case.root / "log.interFoam").read_text()[-2000:]
+        results[correct_phi] = (_latest(case, "U"), _latest(case, "alpha.water"), block)
+    (u_off, water_off, block), (u_on, water_on, _) = results[False], results[True]
+    overshoot_off = water_off.max() - 1
+    overshoot_on = water_on.max() - 1
+    print(f"correctPhi off: max alpha.water - 1 = {overshoot_off:.4f}; on: {overshoot_on:.4f}; "
+          f"max |U_on - U_off| outside the block = {np.max(np.abs(u_on - u_off)[~block]):.4f} m/s")
+    assert overshoot_off < 0.02
+    assert overshoot_on > 0.04
+    assert overshoot_on > 4 * overshoot_off
+    assert np.max(np.abs(u_on - u_off)[~block]) > 0.05 * 0.1
