@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coupler.case import load_case
+from coupler.case import load_case, loads_case
 from coupler.errors import ExternalCodeError
 from coupler.foam.case_writer import write_foam_case
 from coupler.foam.fields import read_field
@@ -179,3 +179,44 @@ def test_dam_break_front_against_martin_moyce(tmp_path: Path) -> None:
     assert abs(speed_sim / speed_exp - 1.0) < 0.10
     lead = front[1:] - measured
     assert np.all(lead > 0.0) and np.all(lead < 0.45)
+
+
+HYDRO = """
+name = "hydro"
+[domain]
+upper = [0.4, 0.1, 0.2]
+cell_size = 0.025
+[fluid]
+free_surface = {free_surface}
+water_depth = 0.075
+[boundaries]
+x_min = {{ type = "inflow", hydrograph = [[0.0, 0.001], [0.02, 0.003]]{depth} }}
+x_max = {{ type = "outflow" }}
+y_min = {{ type = "free_slip" }}
+y_max = {{ type = "free_slip" }}
+z_max = {{ type = "{top}" }}
+[time]
+end = 0.02
+dt = 0.002
+[output]
+interval = 0.01
+vtk = false
+[coupling]
+backend = "external"
+"""
+
+
+@pytest.mark.parametrize("free_surface", [True, False])
+def test_inflow_discharge_follows_the_hydrograph(tmp_path: Path, free_surface: bool) -> None:
+    """The volume flux OpenFOAM puts through the inlet (phi on x_min) is the hydrograph's Q(t):
+    a table Function1 of variableHeightFlowRateInletVelocity (interFoam, carried by the water)
+    or flowRateInletVelocity (pimpleFoam)."""
+    require_openfoam()
+    text = HYDRO.format(free_surface=str(free_surface).lower(), depth=", depth = 0.075" if free_surface else "",
+                        top="atmosphere" if free_surface else "no_slip")
+    summary = run_foam(loads_case(text, source="hydro.toml"), tmp_path / "h")
+    assert summary["steps"] == 10
+    for t, q in ((0.01, 0.002), (0.02, 0.003)):
+        phi = read_field(tmp_path / "h" / "foam" / f"{t:g}" / "phi")
+        inflow = -float(np.sum(phi.boundary["x_min"]["value"]))
+        assert abs(inflow - q) < 1e-9 * q, (t, inflow, q)
