@@ -27,6 +27,7 @@ OpenFOAM               Python
 
 from __future__ import annotations
 
+import gzip
 import os
 import re
 from dataclasses import dataclass, field
@@ -501,7 +502,7 @@ def parse_foam(data: bytes | str, source: str = "<string>") -> FoamFile:
 
 
 def read_foam_file(path: str | os.PathLike[str]) -> FoamFile:
-    """Read and parse an OpenFOAM file (ASCII or binary).
+    """Read and parse an OpenFOAM file (ASCII or binary; ``name.gz`` is read when ``name`` is absent).
 
     Raises
     ------
@@ -509,10 +510,14 @@ def read_foam_file(path: str | os.PathLike[str]) -> FoamFile:
         If the file is missing or malformed (message names the file and line).
     """
     p = Path(path)
+    if not p.exists() and p.with_name(p.name + ".gz").exists():
+        p = p.with_name(p.name + ".gz")  # written with writeCompression on
     try:
         data = p.read_bytes()
-    except OSError as exc:
-        raise CouplerError(f"{p}: cannot read OpenFOAM file: {exc.strerror}") from None
+        if p.suffix == ".gz":
+            data = gzip.decompress(data)
+    except (OSError, EOFError) as exc:
+        raise CouplerError(f"{p}: cannot read OpenFOAM file: {getattr(exc, 'strerror', None) or exc}") from None
     return parse_foam(data, source=str(p))
 
 

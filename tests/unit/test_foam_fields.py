@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 from pathlib import Path
 
 import numpy as np
@@ -89,3 +90,11 @@ def test_bad_values_are_refused(tmp_path: Path) -> None:
         read_field(tmp_path / "bad")
     with pytest.raises(CouplerError, match="cannot read OpenFOAM file"):
         read_field(tmp_path / "missing")
+
+
+def test_compressed_field_is_read(tmp_path: Path) -> None:
+    field = FoamField("T", "volScalarField", DIMENSIONLESS, np.arange(5.0), {"a": {"type": "zeroGradient"}})
+    path = write_field(tmp_path / "T", field)
+    (tmp_path / "T.gz").write_bytes(gzip.compress(path.read_bytes()))
+    path.unlink()
+    assert np.array_equal(read_field(tmp_path / "T").internal, np.arange(5.0))
