@@ -13,6 +13,10 @@ For other engineers (e.g. ``benchmarks/dem_throughput.py``)::
     dem.call("set_fluid_loads", force, torque)        # (N, 3) each, our body order, act from now on
     dem.close()
 
+The coupled loop uses :class:`coupler.liggghts.participant.LiggghtsParticipant`
+(``initialize(case)``, ``advance(dt)``, ``read(name)``, ``write(name, array)``,
+``get_state()``/``set_state()``, ``finalize()``).
+
 ``coupler run CASE`` with ``coupling.backend = "external"`` and no ``[fluid]`` calls
 :func:`coupler.liggghts.run.run_liggghts` (same ``results.h5`` layout as native).
 
@@ -23,8 +27,17 @@ Modules: :mod:`~coupler.liggghts.writer` (case -> LIGGGHTS input from
 :mod:`~coupler.liggghts.run` (DEM-only runs).
 """
 
+from coupler.liggghts.participant import LiggghtsParticipant
 from coupler.liggghts.run import open_session, run_liggghts, run_liggghts_steps
 from coupler.liggghts.worker import LiggghtsWorker
 from coupler.liggghts.writer import LiggghtsInput, write_input
 
-__all__ = ["LiggghtsInput", "LiggghtsWorker", "open_session", "run_liggghts", "run_liggghts_steps", "write_input"]
+__all__ = [
+    "LiggghtsInput",
+    "LiggghtsParticipant",
+    "LiggghtsWorker",
+    "open_session",
+    "run_liggghts",
+    "run_liggghts_steps",
+    "write_input",
+]

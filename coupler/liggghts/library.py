@@ -29,6 +29,8 @@ the body force stored at the last force evaluation, so the half kick of the chan
 the fluid load is added to ``vcm`` and ``angmom`` at once; the step then sees the new
 load over its whole length, as a force applied at the start of the step. (The body
 torque cannot be written directly: the name ``torque`` resolves to the per-atom array.)
+:class:`coupler.liggghts.session.LiggghtsSession` subtracts that pending kick from the
+state it reports until the next step, so reads always give the state at the current time.
 """
 
 from __future__ import annotations
@@ -411,7 +413,9 @@ class LiggghtsLibrary:
         if angular_momentum is not None:
             self._pull("angmom", angular_momentum)
 
-    def set_fluid_loads(self, force: npt.ArrayLike, torque: npt.ArrayLike, dt: float | None = None) -> None:
+    def set_fluid_loads(
+        self, force: npt.ArrayLike, torque: npt.ArrayLike, dt: float | None = None
+    ) -> tuple[FloatArray, FloatArray]:
         """Set the fluid force (N) and torque (N m) on every body, tag order, (N, 3) each.
 
         Parameters
@@ -432,12 +436,17 @@ class LiggghtsLibrary:
         old_torque = self._fluid_torque if self._fluid_torque is not None else np.zeros((n, 3))
         self._pull("dragforce_cm", force)
         self._pull("hdtorque_cm", torque)
+        kick_v = np.zeros((n, 3))
+        kick_l = np.zeros((n, 3))
         if dt is not None and old_force.shape == force.shape:
             mass = self._push("masstotal", 1, n)[:, 0]
-            self._pull("vcm", self._push("vcm", 3, n) + 0.5 * dt * (force - old_force) / mass[:, None])
-            self._pull("angmom", self._push("angmom", 3, n) + 0.5 * dt * (torque - old_torque))
+            kick_v = 0.5 * dt * (force - old_force) / mass[:, None]
+            kick_l = 0.5 * dt * (torque - old_torque)
+            self._pull("vcm", self._push("vcm", 3, n) + kick_v)
+            self._pull("angmom", self._push("angmom", 3, n) + kick_l)
         self._fluid_force = force.copy()
         self._fluid_torque = torque.copy()
+        return kick_v, kick_l
 
     def close(self) -> None:
         """Close the instance (flushes the log)."""

@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.errors import ExternalCodeError
-from coupler.liggghts.library import LIBRARY_NAME, LiggghtsLibrary
+from coupler.liggghts.library import LIBRARY_NAME, LiggghtsLibrary, omega_from_angular_momentum
 
 __all__ = ["LiggghtsSession", "angular_momentum"]
 
@@ -118,6 +118,9 @@ class LiggghtsSession:
             angular_momentum=np.vstack([lmom, zeros]),
         )
         self._atom_body: np.ndarray | None = None
+        # half kicks of a load change already in vcm / angmom, consumed by the next step
+        self._pending_v = np.zeros((self.n + self.n_fixed, 3))
+        self._pending_l = np.zeros((self.n + self.n_fixed, 3))
         self._force = np.zeros((self.n + self.n_fixed, 3))
         self._torque = np.zeros((self.n + self.n_fixed, 3))
 
@@ -130,16 +133,28 @@ class LiggghtsSession:
         """Advance ``n_steps`` DEM steps; returns the new time (s)."""
         self.lib.run(int(n_steps))
         self.steps += int(n_steps)
+        if n_steps >= 1:
+            self._pending_v[...] = 0.0
+            self._pending_l[...] = 0.0
         return self.time
 
     def state(self) -> dict[str, np.ndarray]:
-        """Per-body state of the moving bodies in our order (see ``LiggghtsLibrary.state``)."""
+        """Per-body state of the moving bodies at the current time, our order (see ``LiggghtsLibrary.state``)."""
         full = self.lib.state()
+        full["velocity"] = full["velocity"] - self._pending_v
+        if np.any(self._pending_l):
+            full["angular_momentum"] = full["angular_momentum"] - self._pending_l
+            axes = full["axes"]
+            full["omega"] = omega_from_angular_momentum(
+                full["angular_momentum"], axes[:, :, 0], axes[:, :, 1], axes[:, :, 2], full["inertia"]
+            )
         return {k: v[: self.n] for k, v in full.items()}
 
     def motion(self) -> dict[str, np.ndarray]:
-        """Position, velocity and angular momentum of the moving bodies."""
+        """Position, velocity and angular momentum of the moving bodies at the current time."""
         full = self.lib.motion()
+        full["velocity"] = full["velocity"] - self._pending_v
+        full["angular_momentum"] = full["angular_momentum"] - self._pending_l
         return {k: v[: self.n] for k, v in full.items()}
 
     def total_force(self) -> np.ndarray:
@@ -150,7 +165,9 @@ class LiggghtsSession:
         """Fluid force (N) and torque (N m) on each moving body, (N, 3), acting from now on."""
         self._force[: self.n] = np.asarray(force, dtype=np.float64).reshape(self.n, 3)
         self._torque[: self.n] = np.asarray(torque, dtype=np.float64).reshape(self.n, 3)
-        self.lib.set_fluid_loads(self._force, self._torque, dt=self.dt)
+        kick_v, kick_l = self.lib.set_fluid_loads(self._force, self._torque, dt=self.dt)
+        self._pending_v += kick_v
+        self._pending_l += kick_l
 
     def contacts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Contacts between spheres of different bodies, in our body indices.
@@ -178,12 +195,25 @@ class LiggghtsSession:
         force[swap] = -force[swap]
         return pair, force, point
 
+    def set_motion(self, position: npt.ArrayLike, velocity: npt.ArrayLike, angular_momentum: npt.ArrayLike) -> None:
+        """Overwrite centres (m), velocities (m/s), angular momenta (kg m2/s) of the moving bodies.
+
+        The first half kick after this uses the forces of the last force evaluation.
+        """
+        full = self.lib.motion()
+        for name, values in (("position", position), ("velocity", velocity), ("angular_momentum", angular_momentum)):
+            full[name][: self.n] = np.asarray(values, dtype=np.float64).reshape(self.n, 3)
+        # keep a pending half kick of a load change (it belongs to the stored force)
+        full["velocity"][: self.n] += self._pending_v[: self.n]
+        full["angular_momentum"][: self.n] += self._pending_l[: self.n]
+        self.lib.set_motion(full["position"], full["velocity"], full["angular_momentum"])
+
     def stop(self, bodies: npt.ArrayLike) -> None:
         """Set the velocity and angular momentum of the given bodies (our indices) to zero."""
         index = np.atleast_1d(np.asarray(bodies, dtype=np.int64))
         full = self.lib.motion()
-        full["velocity"][index] = 0.0
-        full["angular_momentum"][index] = 0.0
+        full["velocity"][index] = self._pending_v[index]
+        full["angular_momentum"][index] = self._pending_l[index]
         self.lib.set_motion(velocity=full["velocity"], angular_momentum=full["angular_momentum"])
 
     def command(self, line: str) -> None:

@@ -142,8 +142,9 @@ def contact_time(case: Case, templates: list[Grain]) -> float:
     Hooke: t_c = pi / sqrt(k_n / m - (c / 2m)^2) with c = 2 zeta sqrt(k_n m), i.e.
     pi sqrt(m / k_n) / sqrt(1 - zeta^2), at the smallest effective mass (two of the
     lightest grains). Hertz: t_c = 2.87 (m^2 / (R E*^2 v))^(1/5) (Johnson 1985) at
-    the smallest mass and radius, with an impact speed v = max(1 m/s, initial speeds,
-    sqrt(2 g H)) over the domain height H.
+    the smallest mass and radius, with an impact speed v = max(0.1 m/s, initial speeds,
+    sqrt(2 g L)) over the longest box side L (the native DEM's rule, so both paths pick
+    the same step).
     """
     masses = np.array([g.mass for g in templates])
     m_eff = float(masses.min()) / 2.0
@@ -154,7 +155,7 @@ def contact_time(case: Case, templates: list[Grain]) -> float:
     radius = min(float(g.radii.min()) for g in templates) / 2.0
     e_star = contact.youngs_modulus / (2.0 * (1.0 - contact.poisson_ratio**2))
     g_norm = float(np.linalg.norm(case.domain.gravity))
-    speed = max(1.0, math.sqrt(2.0 * g_norm * case.domain.size[2]))
+    speed = max(0.1, math.sqrt(2.0 * g_norm * max(case.domain.size)))
     if case.grains is not None:
         speed = max(speed, float(np.linalg.norm(case.grains.initial_velocity)))
         for body in case.grains.bodies:

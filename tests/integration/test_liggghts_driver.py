@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 from conftest import CASES, REPO, require_liggghts
 
-from coupler.case import loads_case
-from coupler.errors import ExternalCodeError
+from coupler.case import load_case, loads_case
+from coupler.errors import CouplerError, ExternalCodeError
+from coupler.liggghts.participant import LiggghtsParticipant
 from coupler.liggghts.run import open_session
 
 pytestmark = pytest.mark.liggghts
@@ -185,3 +186,75 @@ def test_cli_prints_liggghts_error_in_one_line_and_exits_2(tmp_path):
     assert result.returncode == 2
     assert len(lines) == 1
     assert "ERROR: Invalid fix style" in lines[0] and "multisphere_typo" in lines[0]
+
+
+def test_participant_interface_read_write_and_checkpoint(tmp_path):
+    """initialize / advance / read / write / get_state / set_state / finalize on the real LIGGGHTS."""
+    require_liggghts()
+    case = loads_case(THREE_CLUMPS.replace('quaternion = [0.5, 0.5, 0.5, 0.5]\n', ''))
+    dem = LiggghtsParticipant(tmp_path)
+    dem.initialize(case)
+    try:
+        assert dem.dem_dt == 1.0e-5 and dem.n_bodies == 3
+        mass = dem.read("mass")
+        with pytest.raises(CouplerError, match="cannot read 'pressure'"):
+            dem.read("pressure")
+        with pytest.raises(CouplerError, match=r"shape \(2, 3\)"):
+            dem.write("fluid_force", np.zeros((2, 3)))
+        with pytest.raises(CouplerError, match="whole number of DEM steps"):
+            dem.advance(1.5e-5)
+        force = np.zeros((3, 3))
+        force[:, 2] = 0.5 * mass * G  # half the weight
+        dem.write("fluid_force", force)
+        checkpoint = dem.get_state()
+        dem.advance(0.01)
+        first = dem.read("position")
+        # half the weight left: z = z0 + v0 t - g t^2 / 4
+        p0, v0 = checkpoint["position"], checkpoint["velocity"]
+        expected = p0[:, 2] + v0[:, 2] * 0.01 - 0.25 * G * 0.01**2
+        assert np.abs(first[:, 2] / expected - 1.0).max() < 1e-9
+        # none of the three rotates, so the checkpoint can be restored and replayed exactly
+        dem.set_state(checkpoint)
+        assert dem.time == 0.0
+        dem.advance(0.01)
+        assert np.abs(dem.read("position") - first).max() < 1e-15
+    finally:
+        dem.finalize()
+
+
+def test_participant_refuses_to_restore_a_turned_body(tmp_path):
+    require_liggghts()
+    spinning = THREE_CLUMPS.replace("[[grains.bodies]]\nclass", "[[grains.bodies]]\nomega = [0.0, 0.0, 2.0]\nclass", 1)
+    case = loads_case(spinning)
+    dem = LiggghtsParticipant(tmp_path)
+    dem.initialize(case)
+    try:
+        checkpoint = dem.get_state()
+        dem.advance(0.001)
+        with pytest.raises(CouplerError, match="cannot restore body orientations"):
+            dem.set_state(checkpoint)
+    finally:
+        dem.finalize()
+
+
+def test_bed_pour_1000_clumps_start_where_placement_puts_them(tmp_path):
+    """All 1000 bodies of cases/bed_pour.toml, one insertion each, in order and exact."""
+    require_liggghts()
+    case = load_case(CASES / "bed_pour.toml")
+    dem, inp = open_session(case, tmp_path, thermo_every=1000)
+    try:
+        start = dem.call("state")
+        dem.call("advance", 5)
+        after = dem.call("state")
+    finally:
+        dem.close()
+    bodies = inp.bodies
+    assert start["position"].shape == (1000, 3)
+    assert np.array_equal(start["position"], bodies.position)
+    q = bodies.quaternion * np.sign(bodies.quaternion[:, :1])
+    assert np.abs(start["quaternion"] - q).max() < 1e-12
+    masses = np.array([g.mass for g in bodies.templates])[bodies.class_index]
+    assert np.abs(start["mass"] / masses - 1.0).max() < 1e-14
+    # five steps of free fall (the bodies start apart)
+    t = 5 * inp.dt
+    assert np.abs(after["position"][:, 2] - (bodies.position[:, 2] - 0.5 * G * t * t)).max() < 1e-12

@@ -109,7 +109,10 @@ def test_collision_pair_same_on_both_paths(tmp_path):
     _require_native()
     results = {}
     for backend in ("external", "native"):
-        case = load_case(CASES / "collision_pair.toml", overrides=[f"coupling.backend={backend}", "output.vtk=false"])
+        # the same explicit step on both paths, fine enough (t_c/460) that the phase of the
+        # first overlap against the step cannot move e by more than a few 0.1%
+        case = load_case(CASES / "collision_pair.toml", overrides=[
+            f"coupling.backend={backend}", "time.dem_dt=2e-6", "output.interval=0.001", "output.vtk=false"])
         run_case(case, tmp_path / backend)
         results[backend] = _velocities(tmp_path / backend)[1]
     e_l, e_n = (_restitution(results[b]) for b in ("external", "native"))
