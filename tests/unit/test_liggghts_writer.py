@@ -13,12 +13,14 @@ from coupler.errors import CaseError, CouplerError
 from coupler.liggghts.library import omega_from_angular_momentum, quaternion_from_axes
 from coupler.liggghts.session import angular_momentum
 from coupler.liggghts.writer import (
+    BED_MASS_FACTOR,
+    CONTACT_COMPUTES,
     INNER_SPHERE_FRACTION,
     contact_time,
     effective_masses,
     write_input,
 )
-from coupler.placement import initial_bodies, rotation_matrix
+from coupler.placement import fixed_bed_spheres, initial_bodies, rotation_matrix
 
 CASE = """
 name = "writer"
@@ -143,7 +145,8 @@ def test_script_has_templates_insertions_walls_and_hooke_damping(tmp_path):
 
 
 def test_hertz_maps_material_properties(tmp_path):
-    case = loads_case(CASE, overrides=["contact.model=hertz", "contact.youngs_modulus=3e7", "contact.poisson_ratio=0.3"])
+    overrides = ["contact.model=hertz", "contact.youngs_modulus=3e7", "contact.poisson_ratio=0.3"]
+    case = loads_case(CASE, overrides=overrides)
     text = write_input(case, tmp_path).text
     assert "pair_style      gran model hertz tangential history" in text
     assert "youngsModulus peratomtype 30000000 30000000 30000000" in text
@@ -154,7 +157,8 @@ def test_hertz_maps_material_properties(tmp_path):
 
 def test_refusals(tmp_path):
     no_grains = loads_case(
-        'name = "f"\n[domain]\nupper = [1.0, 1.0, 1.0]\ncell_size = 0.1\n[fluid]\nwater_depth = 0.5\n[time]\nend = 1.0\n'
+        'name = "f"\n[domain]\nupper = [1.0, 1.0, 1.0]\ncell_size = 0.1\n'
+        '[fluid]\nwater_depth = 0.5\n[time]\nend = 1.0\n'
     )
     with pytest.raises(CaseError, match="grains: the LIGGGHTS path needs"):
         write_input(no_grains, tmp_path)
@@ -189,3 +193,24 @@ def test_omega_from_angular_momentum_inverts_angular_momentum():
         assert np.abs(lmom[k] - reference).max() < 1e-18
     back = omega_from_angular_momentum(lmom, rot[:, :, 0], rot[:, :, 1], rot[:, :, 2], moments)
     assert np.abs(back - omega).max() < 1e-12
+
+
+def test_rough_bed_is_one_immovable_body_and_contacts_are_optional(tmp_path):
+    case = loads_case(CASE, overrides=['bed={type = "grains", grain_diameter = 0.03, layers = 1}'])
+    inp = write_input(case, tmp_path, contacts=True)
+    centres, radii = fixed_bed_spheres(case)
+    assert inp.n_fixed_bodies == 1 and len(radii) > 10
+    lines = inp.text.splitlines()
+    bed = next(line for line in lines if line.startswith("fix             tmpl3 "))
+    assert bed.endswith("fflag off off off tflag off off off")
+    assert f"nspheres {len(radii)} " in bed and "atom_type 3 " in bed
+    heaviest = max(g.mass for g in inp.bodies.templates)
+    assert abs(_numbers(bed, "mass", 1)[0] / (BED_MASS_FACTOR * heaviest) - 1.0) < 1e-15
+    rows = np.loadtxt(tmp_path / "bed.spheres")
+    assert np.abs(rows[:, :3] + centres.mean(axis=0) - centres).max() < 1e-15
+    inserts = [line for line in lines if "insert/pack" in line]
+    assert len(inserts) == inp.bodies.count + 1 and "distributiontemplate dist3 " in inserts[-1]
+    # no flat-bed plane with a rough bed; the contact computes come with contacts=True only
+    assert not any("zplane 0.02" in line for line in lines)
+    assert CONTACT_COMPUTES in inp.text
+    assert "pair/gran/local" not in write_input(case, tmp_path / "plain").text
