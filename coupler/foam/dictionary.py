@@ -561,22 +561,14 @@ def _format_nonuniform(value: Nonuniform, binary: bool, precision: int) -> bytes
     head = f"nonuniform List<{kind}> \n{n}\n(".encode()
     if binary:
         return head + np.ascontiguousarray(arr, dtype=np.dtype(dtype).newbyteorder("<")).tobytes() + b")"
-    if kind == "label":
-        lines = [str(int(v)) for v in arr]
-    elif precision >= 17:  # shortest text that reads back to the same float64
-        if ncomp == 1:
-            lines = list(map(repr, arr.tolist()))
-        else:
-            lines = ["(" + " ".join(map(repr, row)) + ")" for row in arr.tolist()]
-    elif ncomp == 1:
-        fmt = f"%.{precision}g"
-        lines = [fmt % v for v in arr.tolist()]
-    else:
-        fmt = "(" + " ".join([f"%.{precision}g"] * ncomp) + ")"
-        lines = [fmt % tuple(row) for row in arr.tolist()]
     if n == 0:
         return head + b")"
-    return head + b"\n" + "\n".join(lines).encode() + b"\n)"
+    # one %-format over the whole list: repr (%r) is the shortest text that reads back exactly
+    number = "%d" if kind == "label" else ("%r" if precision >= 17 else f"%.{precision}g")
+    row = number if ncomp == 1 else "(" + " ".join([number] * ncomp) + ")"
+    flat = arr.ravel().tolist()
+    text = ((row + "\n") * n) % tuple(flat)
+    return head + b"\n" + text.encode() + b")"
 
 
 def format_value(value: Any, *, binary: bool = False, precision: int = 17, indent: int = 0) -> bytes:
