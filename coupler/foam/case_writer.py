@@ -45,6 +45,7 @@ __all__ = [
     "MAX_FIXED_DT_COURANT",
     "FoamCase",
     "bed_cells",
+    "seal_open_faces_below_bed",
     "box_overlap_fraction",
     "initial_water_fraction",
     "inlet_wet_fraction",
@@ -375,6 +376,29 @@ def _speed_scale(case: Case) -> float:
     return _first_time_step(case, BoxGrid.from_domain(case.domain), speed_only=True)
 
 
+def seal_open_faces_below_bed(case: Case, grid: BoxGrid, bed: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Add to the bed the cells next to inflow and outflow faces that lie below the top of the bed.
+
+    Without it the water leaves through the pores of the fixed bed at the outlet as a jet and
+    the inlet pushes water into pores that lead nowhere (measured on cases/open_channel.toml at
+    0.02 m: 3.2 m/s in a 1.4 m/s channel; 2.2 m/s with the outlet sealed; 1.7 m/s with both, in the
+    air at the surface, 1.54 m/s in the water);
+    sealed, the flow enters and leaves over the bed, as over the sills of a flume.
+    """
+    if len(bed) == 0:
+        return bed
+    top = float(np.max(grid.cell_centres()[bed, 2])) + 0.5 * float(grid.spacing[2])
+    extra = []
+    centres = grid.cell_centres()
+    for face in FACES:
+        if case.boundaries.face(face).type in ("inflow", "outflow") and face[0] != "z":
+            cells = grid.face_cells(face)
+            extra.append(cells[centres[cells, 2] < top])
+    if not extra:
+        return bed
+    return _with_enclosed_pockets(grid, np.union1d(bed, np.concatenate(extra)).astype(np.int64))
+
+
 def _first_time_step(case: Case, grid: BoxGrid, speed_only: bool = False) -> float:
     """A first dt (s) inside the CFL limit for the velocity scales of the scene (or that scale, m/s)."""
     fluid = case.fluid
@@ -523,7 +547,7 @@ def write_foam_case(
                 "volumeMode": "specific",
                 "injectionRateSuSp": {"U": [[float(v) for v in drive], 0.0]},
             }
-    bed = bed_cells(case, grid)
+    bed = seal_open_faces_below_bed(case, grid, bed_cells(case, grid))
     mesh_steps: list[tuple[str, tuple[str, ...]]] = [("blockMesh", ())]
     if len(bed):
         # the fixed bed leaves the mesh: topoSet marks the fluid cells (all but the bed), subsetMesh

@@ -81,6 +81,8 @@ def test_case_runs_twenty_steps(runs: dict, name: str, ranks: int) -> None:
     else:
         # inflow 1.4 m/s over the wet inlet against the outflow: the volume changes by a few percent at most
         assert abs(v1 - v0) < 0.05 * v0
+        # no jets through the bed's pores at the inlet and outlet: 1.73 m/s sealed, 3.03 m/s unsealed
+        assert summary["max_speed"] < 1.5 * 1.4
 
 
 @pytest.mark.parametrize("name", list(SETTINGS))

@@ -13,6 +13,7 @@ from coupler.foam.case_writer import (
     bed_cells,
     box_overlap_fraction,
     initial_water_fraction,
+    seal_open_faces_below_bed,
     smagorinsky_ck,
     write_foam_case,
 )
@@ -186,3 +187,10 @@ def test_bed_cells_flat_and_grains() -> None:
     cells = bed_cells(grains, grid)
     z = grid.cell_centres()[cells, 2]
     assert len(cells) > 0 and z.max() < 0.05
+    sealed = seal_open_faces_below_bed(grains, grid, cells)
+    top = z.max() + 0.5 * grid.spacing[2]
+    for face in ("x_min", "x_max"):  # the inflow and the outflow face
+        next_to = grid.face_cells(face)
+        below = next_to[grid.cell_centres()[next_to, 2] < top]
+        assert np.all(np.isin(below, sealed)) and not np.all(np.isin(below, cells))
+    assert np.all(np.isin(cells, sealed))
