@@ -66,7 +66,7 @@ _DIM_KINEMATIC_PRESSURE = Dimensions((0, 2, -2, 0, 0, 0, 0))
 _DIM_VISCOSITY = Dimensions((0, 2, -1, 0, 0, 0, 0))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
 class FoamCase:
     """An OpenFOAM case folder written from a coupler case.
 
