@@ -1,0 +1,534 @@
+"""numba kernels of the one-fluid momentum equation, the Smagorinsky viscosity and the VOF flux.
+
+All kernels take *padded* arrays with ``G = 2`` ghost layers on every side (filled by
+:mod:`coupler.native.fluid_boundaries`): a face array ``u_fcc`` of shape ``(nx+1, ny, nz)``
+is padded to ``(nx+5, ny+4, nz+4)`` and face ``i`` sits at padded index ``i + 2``; a cell
+array ``(nx, ny, nz)`` is padded to ``(nx+4, ny+4, nz+4)`` and cell ``i`` sits at ``i + 2``.
+So for the x-face ``i`` its lower cell ``i-1`` is padded ``I-1`` and its upper cell is ``I``.
+
+The momentum kernel is written for the x-component; the y- and z-components are computed by
+the same kernel on axis-permuted views (see :mod:`coupler.native.fluid`).
+
+Each kernel has a numpy reference (``*_reference``) held to it by the unit tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "G",
+    "LIMITER_CENTRAL",
+    "LIMITER_VAN_LEER",
+    "LIMITER_SUPERBEE",
+    "limited_face_value",
+    "momentum_tendency_x",
+    "momentum_tendency_x_reference",
+    "smagorinsky_viscosity",
+    "smagorinsky_viscosity_reference",
+    "vof_fct_update",
+    "vof_fct_update_reference",
+]
+
+G = 2
+LIMITER_CENTRAL = 0
+LIMITER_VAN_LEER = 1
+LIMITER_SUPERBEE = 2
+
+
+@njit(cache=True, inline="always")
+def limited_face_value(q_upup, q_up, q_down, limiter):
+    """Face value reconstructed from the upwind side: ``q_up + psi(r) (q_down - q_up) / 2``.
+
+    ``r = (q_up - q_upup) / (q_down - q_up)``; ``psi`` = 1 (central, no limiting), van Leer
+    ``(r + |r|) / (1 + |r|)`` or superbee ``max(0, min(2r, 1), min(r, 2))``.
+    """
+    if limiter == LIMITER_CENTRAL:
+        return 0.5 * (q_up + q_down)
+    delta = q_down - q_up
+    if delta == 0.0:
+        return q_up
+    r = (q_up - q_upup) / delta
+    if limiter == LIMITER_VAN_LEER:
+        psi = (r + abs(r)) / (1.0 + abs(r))
+    else:
+        psi = max(0.0, min(2.0 * r, 1.0), min(r, 2.0))
+    return q_up + 0.5 * psi * delta
+
+
+@njit(cache=True, inline="always")
+def _upwinded(q_m2, q_m1, q_p1, q_p2, velocity, limiter):
+    """Value at the face between q_m1 and q_p1, upwinded by the sign of ``velocity``."""
+    if velocity >= 0.0:
+        return limited_face_value(q_m2, q_m1, q_p1, limiter)
+    return limited_face_value(q_p2, q_p1, q_m1, limiter)
+
+
+@njit(cache=True, parallel=True)
+def momentum_tendency_x(up, vp, wp, pp, rhop, mup, dx, dy, dz, body_x, limiter, out):
+    """Explicit right side of the x-momentum equation (Eq. (A.3.30)) at every x-face.
+
+    Parameters
+    ----------
+    up, vp, wp : padded face velocities (m/s)
+    pp : padded cell pressure P^n (Pa)
+    rhop : padded cell mixture density (kg/m3)
+    mup : padded cell dynamic viscosity mu + rho nu_t (Pa s)
+    dx, dy, dz : float
+        Cell sizes (m).
+    body_x : float
+        Body force per unit mass along x (gravity + driving acceleration) (m/s2).
+    limiter : int
+        LIMITER_CENTRAL, LIMITER_VAN_LEER or LIMITER_SUPERBEE for the advected velocity.
+    out : (nx+1, ny, nz) array
+        ``-div(u u) + (1/rho) div(mu (grad u + grad u^T)) + g - (1/rho) dP/dx`` (m/s2).
+
+    Notes
+    -----
+    Advection in flux form on the momentum cell of the face: transporting velocities are
+    two-point means, transported velocities are ``limited_face_value`` reconstructions.
+    Viscous stresses use cell-centred ``mu`` for the normal stress and the mean of the four
+    surrounding cells on the edges. The face density is ``(rho_{i-1} + rho_i) / 2``, the one of
+    the pressure equation (A.4.3).
+    """
+    nfx, ny, nz = out.shape
+    for i in prange(nfx):
+        I = i + 2
+        for j in range(ny):
+            J = j + 2
+            for k in range(nz):
+                K = k + 2
+                u0 = up[I, J, K]
+                # x-fluxes at the cells I (east) and I-1 (west)
+                ue = 0.5 * (u0 + up[I + 1, J, K])
+                uw = 0.5 * (up[I - 1, J, K] + u0)
+                fe = ue * _upwinded(up[I - 1, J, K], u0, up[I + 1, J, K], up[I + 2, J, K], ue, limiter)
+                fw = uw * _upwinded(up[I - 2, J, K], up[I - 1, J, K], u0, up[I + 1, J, K], uw, limiter)
+                # y-fluxes at the edges j+1/2 (north) and j-1/2 (south)
+                vn = 0.5 * (vp[I - 1, J + 1, K] + vp[I, J + 1, K])
+                vs = 0.5 * (vp[I - 1, J, K] + vp[I, J, K])
+                fn = vn * _upwinded(up[I, J - 1, K], u0, up[I, J + 1, K], up[I, J + 2, K], vn, limiter)
+                fs = vs * _upwinded(up[I, J - 2, K], up[I, J - 1, K], u0, up[I, J + 1, K], vs, limiter)
+                # z-fluxes at the edges k+1/2 (top) and k-1/2 (bottom)
+                wt = 0.5 * (wp[I - 1, J, K + 1] + wp[I, J, K + 1])
+                wb = 0.5 * (wp[I - 1, J, K] + wp[I, J, K])
+                ft = wt * _upwinded(up[I, J, K - 1], u0, up[I, J, K + 1], up[I, J, K + 2], wt, limiter)
+                fb = wb * _upwinded(up[I, J, K - 2], up[I, J, K - 1], u0, up[I, J, K + 1], wb, limiter)
+                advection = (fe - fw) / dx + (fn - fs) / dy + (ft - fb) / dz
+                # viscous stresses
+                txx_e = 2.0 * mup[I, J, K] * (up[I + 1, J, K] - u0) / dx
+                txx_w = 2.0 * mup[I - 1, J, K] * (u0 - up[I - 1, J, K]) / dx
+                mu_n = 0.25 * (mup[I - 1, J, K] + mup[I, J, K] + mup[I - 1, J + 1, K] + mup[I, J + 1, K])
+                mu_s = 0.25 * (mup[I - 1, J - 1, K] + mup[I, J - 1, K] + mup[I - 1, J, K] + mup[I, J, K])
+                txy_n = mu_n * ((up[I, J + 1, K] - u0) / dy + (vp[I, J + 1, K] - vp[I - 1, J + 1, K]) / dx)
+                txy_s = mu_s * ((u0 - up[I, J - 1, K]) / dy + (vp[I, J, K] - vp[I - 1, J, K]) / dx)
+                mu_t = 0.25 * (mup[I - 1, J, K] + mup[I, J, K] + mup[I - 1, J, K + 1] + mup[I, J, K + 1])
+                mu_b = 0.25 * (mup[I - 1, J, K - 1] + mup[I, J, K - 1] + mup[I - 1, J, K] + mup[I, J, K])
+                txz_t = mu_t * ((up[I, J, K + 1] - u0) / dz + (wp[I, J, K + 1] - wp[I - 1, J, K + 1]) / dx)
+                txz_b = mu_b * ((u0 - up[I, J, K - 1]) / dz + (wp[I, J, K] - wp[I - 1, J, K]) / dx)
+                rho_face = 0.5 * (rhop[I - 1, J, K] + rhop[I, J, K])
+                viscous = ((txx_e - txx_w) / dx + (txy_n - txy_s) / dy + (txz_t - txz_b) / dz) / rho_face
+                pressure = (pp[I, J, K] - pp[I - 1, J, K]) / (dx * rho_face)
+                out[i, j, k] = -advection + viscous + body_x - pressure
+
+
+def _limited_reference(q_upup, q_up, q_down, limiter):
+    if limiter == LIMITER_CENTRAL:
+        return 0.5 * (q_up + q_down)
+    delta = q_down - q_up
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(delta != 0.0, (q_up - q_upup) / np.where(delta != 0.0, delta, 1.0), 0.0)
+    if limiter == LIMITER_VAN_LEER:
+        psi = (r + np.abs(r)) / (1.0 + np.abs(r))
+    else:
+        psi = np.maximum(0.0, np.maximum(np.minimum(2.0 * r, 1.0), np.minimum(r, 2.0)))
+    return q_up + 0.5 * psi * delta
+
+
+def _upwinded_reference(q_m2, q_m1, q_p1, q_p2, velocity, limiter):
+    return np.where(
+        velocity >= 0.0,
+        _limited_reference(q_m2, q_m1, q_p1, limiter),
+        _limited_reference(q_p2, q_p1, q_m1, limiter),
+    )
+
+
+def momentum_tendency_x_reference(up, vp, wp, pp, rhop, mup, dx, dy, dz, body_x, limiter):
+    """Vectorised numpy reference of :func:`momentum_tendency_x` (returns ``out``)."""
+    nfx = up.shape[0] - 4
+    ny = up.shape[1] - 4
+    nz = up.shape[2] - 4
+
+    def U(di, dj, dk):
+        return up[2 + di : 2 + di + nfx, 2 + dj : 2 + dj + ny, 2 + dk : 2 + dk + nz]
+
+    def V(di, dj, dk):
+        return vp[2 + di : 2 + di + nfx, 2 + dj : 2 + dj + ny, 2 + dk : 2 + dk + nz]
+
+    def W(di, dj, dk):
+        return wp[2 + di : 2 + di + nfx, 2 + dj : 2 + dj + ny, 2 + dk : 2 + dk + nz]
+
+    def C(arr, di, dj, dk):
+        return arr[2 + di : 2 + di + nfx, 2 + dj : 2 + dj + ny, 2 + dk : 2 + dk + nz]
+
+    ue = 0.5 * (U(0, 0, 0) + U(1, 0, 0))
+    uw = 0.5 * (U(-1, 0, 0) + U(0, 0, 0))
+    fe = ue * _upwinded_reference(U(-1, 0, 0), U(0, 0, 0), U(1, 0, 0), U(2, 0, 0), ue, limiter)
+    fw = uw * _upwinded_reference(U(-2, 0, 0), U(-1, 0, 0), U(0, 0, 0), U(1, 0, 0), uw, limiter)
+    vn = 0.5 * (V(-1, 1, 0) + V(0, 1, 0))
+    vs = 0.5 * (V(-1, 0, 0) + V(0, 0, 0))
+    fn = vn * _upwinded_reference(U(0, -1, 0), U(0, 0, 0), U(0, 1, 0), U(0, 2, 0), vn, limiter)
+    fs = vs * _upwinded_reference(U(0, -2, 0), U(0, -1, 0), U(0, 0, 0), U(0, 1, 0), vs, limiter)
+    wt = 0.5 * (W(-1, 0, 1) + W(0, 0, 1))
+    wb = 0.5 * (W(-1, 0, 0) + W(0, 0, 0))
+    ft = wt * _upwinded_reference(U(0, 0, -1), U(0, 0, 0), U(0, 0, 1), U(0, 0, 2), wt, limiter)
+    fb = wb * _upwinded_reference(U(0, 0, -2), U(0, 0, -1), U(0, 0, 0), U(0, 0, 1), wb, limiter)
+    advection = (fe - fw) / dx + (fn - fs) / dy + (ft - fb) / dz
+    mu = lambda di, dj, dk: C(mup, di, dj, dk)  # noqa: E731
+    txx_e = 2 * mu(0, 0, 0) * (U(1, 0, 0) - U(0, 0, 0)) / dx
+    txx_w = 2 * mu(-1, 0, 0) * (U(0, 0, 0) - U(-1, 0, 0)) / dx
+    mu_n = 0.25 * (mu(-1, 0, 0) + mu(0, 0, 0) + mu(-1, 1, 0) + mu(0, 1, 0))
+    mu_s = 0.25 * (mu(-1, -1, 0) + mu(0, -1, 0) + mu(-1, 0, 0) + mu(0, 0, 0))
+    mu_t = 0.25 * (mu(-1, 0, 0) + mu(0, 0, 0) + mu(-1, 0, 1) + mu(0, 0, 1))
+    mu_b = 0.25 * (mu(-1, 0, -1) + mu(0, 0, -1) + mu(-1, 0, 0) + mu(0, 0, 0))
+    txy_n = mu_n * ((U(0, 1, 0) - U(0, 0, 0)) / dy + (V(0, 1, 0) - V(-1, 1, 0)) / dx)
+    txy_s = mu_s * ((U(0, 0, 0) - U(0, -1, 0)) / dy + (V(0, 0, 0) - V(-1, 0, 0)) / dx)
+    txz_t = mu_t * ((U(0, 0, 1) - U(0, 0, 0)) / dz + (W(0, 0, 1) - W(-1, 0, 1)) / dx)
+    txz_b = mu_b * ((U(0, 0, 0) - U(0, 0, -1)) / dz + (W(0, 0, 0) - W(-1, 0, 0)) / dx)
+    rho_face = 0.5 * (C(rhop, -1, 0, 0) + C(rhop, 0, 0, 0))
+    viscous = ((txx_e - txx_w) / dx + (txy_n - txy_s) / dy + (txz_t - txz_b) / dz) / rho_face
+    pressure = (C(pp, 0, 0, 0) - C(pp, -1, 0, 0)) / (dx * rho_face)
+    return -advection + viscous + body_x - pressure
+
+
+@njit(cache=True, parallel=True)
+def smagorinsky_viscosity(up, vp, wp, dx, dy, dz, length_squared, out):
+    """Smagorinsky sub-grid viscosity ``nu_t = (C_s Delta)^2 sqrt(2 S_ij S_ij)`` at cell centres.
+
+    Parameters
+    ----------
+    up, vp, wp : padded face velocities (m/s)
+    dx, dy, dz : float
+        Cell sizes (m).
+    length_squared : float
+        ``(C_s Delta)^2`` (m2).
+    out : (nx, ny, nz) array
+        nu_t (m2/s).
+
+    Notes
+    -----
+    Diagonal rates from the two faces of the cell; the shear rates are evaluated on the
+    four cell edges of each plane and their squares averaged to the centre.
+    """
+    nx, ny, nz = out.shape
+    for i in prange(nx):
+        I = i + 2
+        for j in range(ny):
+            J = j + 2
+            for k in range(nz):
+                K = k + 2
+                s11 = (up[I + 1, J, K] - up[I, J, K]) / dx
+                s22 = (vp[I, J + 1, K] - vp[I, J, K]) / dy
+                s33 = (wp[I, J, K + 1] - wp[I, J, K]) / dz
+                s12sq = 0.0
+                s13sq = 0.0
+                s23sq = 0.0
+                for a in range(2):
+                    for b in range(2):
+                        # xy-edge at x-face I+a, y-face J+b
+                        s12 = 0.5 * (
+                            (up[I + a, J + b, K] - up[I + a, J + b - 1, K]) / dy
+                            + (vp[I + a, J + b, K] - vp[I + a - 1, J + b, K]) / dx
+                        )
+                        s12sq += 0.25 * s12 * s12
+                        s13 = 0.5 * (
+                            (up[I + a, J, K + b] - up[I + a, J, K + b - 1]) / dz
+                            + (wp[I + a, J, K + b] - wp[I + a - 1, J, K + b]) / dx
+                        )
+                        s13sq += 0.25 * s13 * s13
+                        s23 = 0.5 * (
+                            (vp[I, J + a, K + b] - vp[I, J + a, K + b - 1]) / dz
+                            + (wp[I, J + a, K + b] - wp[I, J + a - 1, K + b]) / dy
+                        )
+                        s23sq += 0.25 * s23 * s23
+                norm = 2.0 * (s11 * s11 + s22 * s22 + s33 * s33 + 2.0 * (s12sq + s13sq + s23sq))
+                out[i, j, k] = length_squared * np.sqrt(norm)
+
+
+def smagorinsky_viscosity_reference(up, vp, wp, dx, dy, dz, length_squared):
+    """Vectorised numpy reference of :func:`smagorinsky_viscosity`."""
+    nx = up.shape[0] - 5
+    ny = up.shape[1] - 4
+    nz = up.shape[2] - 4
+    sl = lambda a, n, d=0: slice(2 + a + d, 2 + a + d + n)  # noqa: E731
+    s11 = (up[sl(1, nx), sl(0, ny), sl(0, nz)] - up[sl(0, nx), sl(0, ny), sl(0, nz)]) / dx
+    s22 = (vp[sl(0, nx), sl(1, ny), sl(0, nz)] - vp[sl(0, nx), sl(0, ny), sl(0, nz)]) / dy
+    s33 = (wp[sl(0, nx), sl(0, ny), sl(1, nz)] - wp[sl(0, nx), sl(0, ny), sl(0, nz)]) / dz
+    s12sq = np.zeros((nx, ny, nz))
+    s13sq = np.zeros((nx, ny, nz))
+    s23sq = np.zeros((nx, ny, nz))
+    for a in range(2):
+        for b in range(2):
+            s12 = 0.5 * (
+                (up[sl(a, nx), sl(b, ny), sl(0, nz)] - up[sl(a, nx), sl(b - 1, ny), sl(0, nz)]) / dy
+                + (vp[sl(a, nx), sl(b, ny), sl(0, nz)] - vp[sl(a - 1, nx), sl(b, ny), sl(0, nz)]) / dx
+            )
+            s13 = 0.5 * (
+                (up[sl(a, nx), sl(0, ny), sl(b, nz)] - up[sl(a, nx), sl(0, ny), sl(b - 1, nz)]) / dz
+                + (wp[sl(a, nx), sl(0, ny), sl(b, nz)] - wp[sl(a - 1, nx), sl(0, ny), sl(b, nz)]) / dx
+            )
+            s23 = 0.5 * (
+                (vp[sl(0, nx), sl(a, ny), sl(b, nz)] - vp[sl(0, nx), sl(a, ny), sl(b - 1, nz)]) / dz
+                + (wp[sl(0, nx), sl(a, ny), sl(b, nz)] - wp[sl(0, nx), sl(a - 1, ny), sl(b, nz)]) / dy
+            )
+            s12sq += 0.25 * s12**2
+            s13sq += 0.25 * s13**2
+            s23sq += 0.25 * s23**2
+    return length_squared * np.sqrt(2.0 * (s11**2 + s22**2 + s33**2 + 2.0 * (s12sq + s13sq + s23sq)))
+
+
+@njit(cache=True)
+def _face_fluxes(ap, u, v, w, limiter, low_x, low_y, low_z, anti_x, anti_y, anti_z, interior):
+    """Low-order (upwind) and antidiffusive (limited high order minus upwind) face fluxes (m/s)."""
+    nx, ny, nz = ap.shape[0] - 4, ap.shape[1] - 4, ap.shape[2] - 4
+    for i in range(nx + 1):
+        for j in range(ny):
+            for k in range(nz):
+                I, J, K = i + 2, j + 2, k + 2
+                vel = u[i, j, k]
+                up_value = ap[I - 1, J, K] if vel >= 0.0 else ap[I, J, K]
+                high = _upwinded(ap[I - 2, J, K], ap[I - 1, J, K], ap[I, J, K], ap[I + 1, J, K], vel, limiter)
+                low_x[i, j, k] = vel * up_value
+                anti_x[i, j, k] = vel * (high - up_value) if (interior[0] or 0 < i < nx) else 0.0
+    for i in range(nx):
+        for j in range(ny + 1):
+            for k in range(nz):
+                I, J, K = i + 2, j + 2, k + 2
+                vel = v[i, j, k]
+                up_value = ap[I, J - 1, K] if vel >= 0.0 else ap[I, J, K]
+                high = _upwinded(ap[I, J - 2, K], ap[I, J - 1, K], ap[I, J, K], ap[I, J + 1, K], vel, limiter)
+                low_y[i, j, k] = vel * up_value
+                anti_y[i, j, k] = vel * (high - up_value) if (interior[1] or 0 < j < ny) else 0.0
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz + 1):
+                I, J, K = i + 2, j + 2, k + 2
+                vel = w[i, j, k]
+                up_value = ap[I, J, K - 1] if vel >= 0.0 else ap[I, J, K]
+                high = _upwinded(ap[I, J, K - 2], ap[I, J, K - 1], ap[I, J, K], ap[I, J, K + 1], vel, limiter)
+                low_z[i, j, k] = vel * up_value
+                anti_z[i, j, k] = vel * (high - up_value) if (interior[2] or 0 < k < nz) else 0.0
+
+
+@njit(cache=True)
+def vof_fct_update(ap, u, v, w, dt, dx, dy, dz, limiter, periodic, out):
+    """Bounded, conservative volume-fraction transport: flux-corrected transport (Zalesak 1979).
+
+    Parameters
+    ----------
+    ap : padded water fraction alpha^n (-), ghosts filled by the boundary conditions
+    u, v, w : face velocities (m/s), shapes (nx+1, ny, nz), (nx, ny+1, nz), (nx, ny, nz+1)
+    dt : float
+        Time step (s).
+    dx, dy, dz : float
+        Cell sizes (m).
+    limiter : int
+        Limiter of the high-order flux (LIMITER_SUPERBEE is compressive).
+    periodic : (3,) int array
+        Along a periodic axis the end faces get the antidiffusive flux too.
+    out : (nx, ny, nz) array
+        alpha^{n+1}.
+
+    Notes
+    -----
+    ``alpha_td = alpha - dt div(F_low)`` with upwind fluxes (bounded for Courant sums <= 1);
+    antidiffusive fluxes ``A = F_high - F_low`` are scaled face by face by
+    ``C = min(R+_receiver, R-_donor)`` so that every cell stays inside the local extrema of
+    ``alpha^n`` and ``alpha_td`` clipped to [0, 1]. Every flux leaves one cell and enters the
+    next, so the water volume changes only by the boundary fluxes (MULES in OpenFOAM works
+    the same way).
+    """
+    nx, ny, nz = out.shape
+    low_x = np.empty((nx + 1, ny, nz))
+    low_y = np.empty((nx, ny + 1, nz))
+    low_z = np.empty((nx, ny, nz + 1))
+    anti_x = np.empty((nx + 1, ny, nz))
+    anti_y = np.empty((nx, ny + 1, nz))
+    anti_z = np.empty((nx, ny, nz + 1))
+    _face_fluxes(ap, u, v, w, limiter, low_x, low_y, low_z, anti_x, anti_y, anti_z, periodic)
+    td = np.empty((nx, ny, nz))
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                td[i, j, k] = ap[i + 2, j + 2, k + 2] - dt * (
+                    (low_x[i + 1, j, k] - low_x[i, j, k]) / dx
+                    + (low_y[i, j + 1, k] - low_y[i, j, k]) / dy
+                    + (low_z[i, j, k + 1] - low_z[i, j, k]) / dz
+                )
+    r_plus = np.empty((nx, ny, nz))
+    r_minus = np.empty((nx, ny, nz))
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                I, J, K = i + 2, j + 2, k + 2
+                hi = max(ap[I, J, K], td[i, j, k])
+                lo = min(ap[I, J, K], td[i, j, k])
+                for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
+                    a = ap[I + di, J + dj, K + dk]
+                    hi = max(hi, a)
+                    lo = min(lo, a)
+                    ii, jj, kk = i + di, j + dj, k + dk
+                    if periodic[0]:
+                        ii %= nx
+                    if periodic[1]:
+                        jj %= ny
+                    if periodic[2]:
+                        kk %= nz
+                    if 0 <= ii < nx and 0 <= jj < ny and 0 <= kk < nz:
+                        hi = max(hi, td[ii, jj, kk])
+                        lo = min(lo, td[ii, jj, kk])
+                hi = min(hi, 1.0)
+                lo = max(lo, 0.0)
+                into = dt * (
+                    max(anti_x[i, j, k], 0.0) / dx
+                    - min(anti_x[i + 1, j, k], 0.0) / dx
+                    + max(anti_y[i, j, k], 0.0) / dy
+                    - min(anti_y[i, j + 1, k], 0.0) / dy
+                    + max(anti_z[i, j, k], 0.0) / dz
+                    - min(anti_z[i, j, k + 1], 0.0) / dz
+                )
+                away = dt * (
+                    max(anti_x[i + 1, j, k], 0.0) / dx
+                    - min(anti_x[i, j, k], 0.0) / dx
+                    + max(anti_y[i, j + 1, k], 0.0) / dy
+                    - min(anti_y[i, j, k], 0.0) / dy
+                    + max(anti_z[i, j, k + 1], 0.0) / dz
+                    - min(anti_z[i, j, k], 0.0) / dz
+                )
+                q_plus = max(hi - td[i, j, k], 0.0)
+                q_minus = max(td[i, j, k] - lo, 0.0)
+                r_plus[i, j, k] = min(1.0, q_plus / into) if into > 0.0 else 0.0
+                r_minus[i, j, k] = min(1.0, q_minus / away) if away > 0.0 else 0.0
+    _limit_axis(anti_x, r_plus, r_minus, 0, periodic[0])
+    _limit_axis(anti_y, r_plus, r_minus, 1, periodic[1])
+    _limit_axis(anti_z, r_plus, r_minus, 2, periodic[2])
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                out[i, j, k] = td[i, j, k] - dt * (
+                    (anti_x[i + 1, j, k] - anti_x[i, j, k]) / dx
+                    + (anti_y[i, j + 1, k] - anti_y[i, j, k]) / dy
+                    + (anti_z[i, j, k + 1] - anti_z[i, j, k]) / dz
+                )
+
+
+@njit(cache=True)
+def _limit_axis(anti, r_plus, r_minus, axis, periodic):
+    """Scale the antidiffusive fluxes of one axis in place by Zalesak's face factor."""
+    nx, ny, nz = r_plus.shape
+    n = (nx, ny, nz)[axis]
+    sx, sy, sz = anti.shape
+    for i in range(sx):
+        for j in range(sy):
+            for k in range(sz):
+                a = anti[i, j, k]
+                if a == 0.0:
+                    continue
+                face = (i, j, k)[axis]
+                lower = face - 1
+                upper = face
+                if lower < 0 or upper > n - 1:
+                    if not periodic:
+                        anti[i, j, k] = 0.0
+                        continue
+                    lower %= n
+                    upper %= n
+                if axis == 0:
+                    il, jl, kl, iu, ju, ku = lower, j, k, upper, j, k
+                elif axis == 1:
+                    il, jl, kl, iu, ju, ku = i, lower, k, i, upper, k
+                else:
+                    il, jl, kl, iu, ju, ku = i, j, lower, i, j, upper
+                if a > 0.0:
+                    c = min(r_plus[iu, ju, ku], r_minus[il, jl, kl])
+                else:
+                    c = min(r_plus[il, jl, kl], r_minus[iu, ju, ku])
+                anti[i, j, k] = c * a
+
+
+def vof_fct_update_reference(ap, u, v, w, dt, dx, dy, dz, limiter, periodic):
+    """Vectorised numpy reference of :func:`vof_fct_update` (returns alpha^{n+1})."""
+    nx, ny, nz = ap.shape[0] - 4, ap.shape[1] - 4, ap.shape[2] - 4
+    shape = (nx, ny, nz)
+    lows, antis = [], []
+    for axis, vel in enumerate((u, v, w)):
+        def cells(offset, axis=axis):
+            sl = [slice(2, 2 + nx), slice(2, 2 + ny), slice(2, 2 + nz)]
+            sl[axis] = slice(2 + offset, 2 + offset + shape[axis] + 1)
+            return ap[tuple(sl)]
+
+        up_value = np.where(vel >= 0.0, cells(-1), cells(0))
+        high = _upwinded_reference(cells(-2), cells(-1), cells(0), cells(1), vel, limiter)
+        low = vel * up_value
+        anti = vel * (high - up_value)
+        if not periodic[axis]:
+            edge = [slice(None)] * 3
+            edge[axis] = [0, shape[axis]]
+            anti[tuple(edge)] = 0.0
+        lows.append(low)
+        antis.append(anti)
+    spacing = (dx, dy, dz)
+
+    def div(fluxes):
+        total = np.zeros(shape)
+        for axis, f in enumerate(fluxes):
+            total += np.diff(f, axis=axis) / spacing[axis]
+        return total
+
+    alpha = ap[2:-2, 2:-2, 2:-2]
+    td = alpha - dt * div(lows)
+    hi = np.maximum(alpha, td)
+    lo = np.minimum(alpha, td)
+    for axis in range(3):
+        for step in (-1, 1):
+            sl = [slice(2, 2 + nx), slice(2, 2 + ny), slice(2, 2 + nz)]
+            sl[axis] = slice(2 + step, 2 + step + shape[axis])
+            hi = np.maximum(hi, ap[tuple(sl)])
+            lo = np.minimum(lo, ap[tuple(sl)])
+            if periodic[axis]:
+                rolled = np.roll(td, -step, axis=axis)
+                hi = np.maximum(hi, rolled)
+                lo = np.minimum(lo, rolled)
+            else:
+                neighbour = np.roll(td, -step, axis=axis)
+                valid = np.ones(shape, dtype=bool)
+                edge = [slice(None)] * 3
+                edge[axis] = shape[axis] - 1 if step > 0 else 0
+                valid[tuple(edge)] = False
+                hi = np.where(valid, np.maximum(hi, neighbour), hi)
+                lo = np.where(valid, np.minimum(lo, neighbour), lo)
+    hi = np.minimum(hi, 1.0)
+    lo = np.maximum(lo, 0.0)
+    into = np.zeros(shape)
+    away = np.zeros(shape)
+    for axis, anti in enumerate(antis):
+        lower = np.take(anti, np.arange(shape[axis]), axis=axis)
+        upper = np.take(anti, np.arange(1, shape[axis] + 1), axis=axis)
+        into += dt * (np.maximum(lower, 0.0) - np.minimum(upper, 0.0)) / spacing[axis]
+        away += dt * (np.maximum(upper, 0.0) - np.minimum(lower, 0.0)) / spacing[axis]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_plus = np.where(into > 0.0, np.minimum(1.0, np.maximum(hi - td, 0.0) / into), 0.0)
+        r_minus = np.where(away > 0.0, np.minimum(1.0, np.maximum(td - lo, 0.0) / away), 0.0)
+    limited = []
+    for axis, anti in enumerate(antis):
+        n = shape[axis]
+        idx_lower = (np.arange(n + 1) - 1) % n
+        idx_upper = np.arange(n + 1) % n
+        rp_l = np.take(r_plus, idx_lower, axis=axis)
+        rp_u = np.take(r_plus, idx_upper, axis=axis)
+        rm_l = np.take(r_minus, idx_lower, axis=axis)
+        rm_u = np.take(r_minus, idx_upper, axis=axis)
+        c = np.where(anti > 0.0, np.minimum(rp_u, rm_l), np.minimum(rp_l, rm_u))
+        limited.append(c * anti)
+    return td - dt * div(limited)

@@ -1,0 +1,222 @@
+"""numba kernels of the variable-density pressure Poisson equation (Eqs. (A.4.1)-(A.4.9)).
+
+The discrete operator on the cell-centred unknown ``phi_ccc`` is the 7-point stencil
+
+    (L phi)_i = sum_faces c_f (phi_nb - phi_i)  - sum_dirichlet_faces 2 c_f phi_i,
+
+with face coefficients ``c_f = 2 / ((rho_i + rho_nb) h^2)`` (Eqs. (A.4.3)-(A.4.5)) stored in
+``cx_fcc (nx+1, ny, nz)``, ``cy_cfc``, ``cz_ccf``. Along a periodic axis the neighbour wraps
+(and the last face coefficient must equal the first); on a non-periodic boundary face the flux
+is zero (wall, Neumann) unless that side is flagged Dirichlet (``phi = 0`` on the face, ghost
+value ``-phi_i``). ``periodic`` is an int array of 3 flags and ``dirichlet`` one of 6 flags in the
+order x_min, x_max, y_min, y_max, z_min, z_max.
+
+Each kernel has a slow numpy reference (``*_reference``) that the unit tests hold it to.
+Kernels take arrays and scalars only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "apply_laplacian",
+    "apply_laplacian_reference",
+    "residual",
+    "sor_colour_sweep",
+    "sor_colour_sweep_reference",
+]
+
+
+@njit(cache=True, inline="always")
+def _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet):
+    """Return (sum c_f phi_nb, sum of diagonal weights) of cell (i, j, k)."""
+    nx, ny, nz = phi.shape
+    s = 0.0
+    d = 0.0
+    # x-
+    c = cx[i, j, k]
+    if i > 0:
+        s += c * phi[i - 1, j, k]
+        d += c
+    elif periodic[0]:
+        s += c * phi[nx - 1, j, k]
+        d += c
+    elif dirichlet[0]:
+        d += 2.0 * c
+    # x+
+    c = cx[i + 1, j, k]
+    if i < nx - 1:
+        s += c * phi[i + 1, j, k]
+        d += c
+    elif periodic[0]:
+        s += c * phi[0, j, k]
+        d += c
+    elif dirichlet[1]:
+        d += 2.0 * c
+    # y-
+    c = cy[i, j, k]
+    if j > 0:
+        s += c * phi[i, j - 1, k]
+        d += c
+    elif periodic[1]:
+        s += c * phi[i, ny - 1, k]
+        d += c
+    elif dirichlet[2]:
+        d += 2.0 * c
+    # y+
+    c = cy[i, j + 1, k]
+    if j < ny - 1:
+        s += c * phi[i, j + 1, k]
+        d += c
+    elif periodic[1]:
+        s += c * phi[i, 0, k]
+        d += c
+    elif dirichlet[3]:
+        d += 2.0 * c
+    # z-
+    c = cz[i, j, k]
+    if k > 0:
+        s += c * phi[i, j, k - 1]
+        d += c
+    elif periodic[2]:
+        s += c * phi[i, j, nz - 1]
+        d += c
+    elif dirichlet[4]:
+        d += 2.0 * c
+    # z+
+    c = cz[i, j, k + 1]
+    if k < nz - 1:
+        s += c * phi[i, j, k + 1]
+        d += c
+    elif periodic[2]:
+        s += c * phi[i, j, 0]
+        d += c
+    elif dirichlet[5]:
+        d += 2.0 * c
+    return s, d
+
+
+@njit(cache=True, parallel=True)
+def apply_laplacian(phi, cx, cy, cz, periodic, dirichlet, out):
+    """``out = L phi`` (units of c times phi).
+
+    Parameters
+    ----------
+    phi : (nx, ny, nz) float64 array
+    cx, cy, cz : face coefficient arrays (1/(kg/m3 m2))
+    periodic : (3,) int array
+    dirichlet : (6,) int array
+    out : (nx, ny, nz) float64 array, overwritten
+    """
+    nx, ny, nz = phi.shape
+    for i in prange(nx):
+        for j in range(ny):
+            for k in range(nz):
+                s, d = _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet)
+                out[i, j, k] = s - d * phi[i, j, k]
+
+
+@njit(cache=True, parallel=True)
+def residual(phi, rhs, cx, cy, cz, periodic, dirichlet, out):
+    """``out = rhs - L phi``; returns the sum of squares of ``out``."""
+    nx, ny, nz = phi.shape
+    partial = np.zeros(nx)
+    for i in prange(nx):
+        acc = 0.0
+        for j in range(ny):
+            for k in range(nz):
+                s, d = _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet)
+                r = rhs[i, j, k] - (s - d * phi[i, j, k])
+                out[i, j, k] = r
+                acc += r * r
+        partial[i] = acc
+    return partial.sum()
+
+
+@njit(cache=True, parallel=True)
+def sor_colour_sweep(phi, rhs, cx, cy, cz, periodic, dirichlet, omega, colour):
+    """One half sweep of red-black SOR (Eq. (A.4.9)) over the cells with ``(i+j+k) % 2 == colour``.
+
+    Notes
+    -----
+    ``phi_i <- (1 - omega) phi_i + omega (sum c_f phi_nb - rhs_i) / sum c_f``. Cells of one colour
+    only touch cells of the other, so the update is order-free and runs in parallel (along a
+    periodic axis with an odd cell count the two end cells share a colour; the sweep is then
+    still a valid relaxation, only not bit-reproducible across thread counts).
+    """
+    nx, ny, nz = phi.shape
+    for i in prange(nx):
+        for j in range(ny):
+            k0 = (colour + i + j) % 2
+            for k in range(k0, nz, 2):
+                s, d = _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet)
+                if d > 0.0:
+                    phi[i, j, k] = (1.0 - omega) * phi[i, j, k] + omega * (s - rhs[i, j, k]) / d
+
+
+def _shifted(phi: np.ndarray, axis: int, step: int, periodic: bool) -> np.ndarray:
+    """phi at the neighbour ``step`` (+1 or -1) along ``axis``; zero beyond a non-periodic end."""
+    if periodic:
+        return np.roll(phi, -step, axis=axis)
+    out = np.zeros_like(phi)
+    n = phi.shape[axis]
+    src = [slice(None)] * 3
+    dst = [slice(None)] * 3
+    if step > 0:
+        src[axis], dst[axis] = slice(1, n), slice(0, n - 1)
+    else:
+        src[axis], dst[axis] = slice(0, n - 1), slice(1, n)
+    out[tuple(dst)] = phi[tuple(src)]
+    return out
+
+
+def _face_weights(coeff: np.ndarray, axis: int, n: int, periodic: bool, dir_lo: bool, dir_hi: bool):
+    """(weight of the lower neighbour, of the upper one, extra diagonal) as cell arrays."""
+    lo = np.take(coeff, np.arange(n), axis=axis).copy()
+    hi = np.take(coeff, np.arange(1, n + 1), axis=axis).copy()
+    extra = np.zeros_like(lo)
+    if not periodic:
+        first = [slice(None)] * 3
+        last = [slice(None)] * 3
+        first[axis] = 0
+        last[axis] = n - 1
+        if dir_lo:
+            extra[tuple(first)] += 2.0 * lo[tuple(first)]
+        if dir_hi:
+            extra[tuple(last)] += 2.0 * hi[tuple(last)]
+        lo[tuple(first)] = 0.0
+        hi[tuple(last)] = 0.0
+    return lo, hi, extra
+
+
+def apply_laplacian_reference(phi, cx, cy, cz, periodic, dirichlet) -> np.ndarray:
+    """Vectorised numpy reference of :func:`apply_laplacian`."""
+    out = np.zeros_like(phi)
+    for axis, coeff in enumerate((cx, cy, cz)):
+        n = phi.shape[axis]
+        lo, hi, extra = _face_weights(
+            coeff, axis, n, bool(periodic[axis]), bool(dirichlet[2 * axis]), bool(dirichlet[2 * axis + 1])
+        )
+        out += lo * (_shifted(phi, axis, -1, bool(periodic[axis])) - phi)
+        out += hi * (_shifted(phi, axis, +1, bool(periodic[axis])) - phi)
+        out -= extra * phi
+    return out
+
+
+def sor_colour_sweep_reference(phi, rhs, cx, cy, cz, periodic, dirichlet, omega, colour) -> None:
+    """Vectorised numpy reference of :func:`sor_colour_sweep` (in place)."""
+    nx, ny, nz = phi.shape
+    s = np.zeros_like(phi)
+    d = np.zeros_like(phi)
+    for axis, coeff in enumerate((cx, cy, cz)):
+        n = phi.shape[axis]
+        lo, hi, extra = _face_weights(
+            coeff, axis, n, bool(periodic[axis]), bool(dirichlet[2 * axis]), bool(dirichlet[2 * axis + 1])
+        )
+        s += lo * _shifted(phi, axis, -1, bool(periodic[axis])) + hi * _shifted(phi, axis, +1, bool(periodic[axis]))
+        d += lo + hi + extra
+    i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
+    mask = ((i + j + k) % 2 == colour) & (d > 0.0)
+    phi[mask] = (1.0 - omega) * phi[mask] + omega * (s[mask] - rhs[mask]) / d[mask]
