@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import scipy.fft
-import scipy.linalg
 import scipy.sparse
+import scipy.sparse.linalg
 
 from coupler.errors import CouplerError
 from coupler.native import pressure_kernels as pk
@@ -213,6 +213,8 @@ def optimal_sor_omega(problem: PoissonProblem) -> float:
     for axis, coeff in enumerate((problem.cx, problem.cy, problem.cz)):
         n = problem.shape[axis]
         c = float(np.mean(coeff))
+        if problem.periodic[axis] and n == 1:
+            continue
         if problem.periodic[axis]:
             lam = np.cos(2.0 * np.pi / n) if n > 1 else 1.0
         elif problem.dirichlet[2 * axis] and problem.dirichlet[2 * axis + 1]:
@@ -329,11 +331,13 @@ class _Multigrid:
             self.levels.append(_Level(current, factors))
             current = coarse
         bottom = self.levels[-1].problem
-        matrix = -assemble_sparse(bottom).toarray()
+        matrix = -assemble_sparse(bottom).tocsc()
         if bottom.singular:
             # a small diagonal shift keeps the (all-Neumann) bottom solve symmetric positive definite
-            matrix += 1e-10 * np.mean(np.diag(matrix)) * np.eye(matrix.shape[0])
-        self.bottom_factor = scipy.linalg.cho_factor(matrix)
+            shift = 1e-10 * float(np.mean(matrix.diagonal()))
+            matrix = (matrix + shift * scipy.sparse.identity(matrix.shape[0], format="csc")).tocsc()
+        # sparse LU (single-threaded SuperLU): dense BLAS threads stall on a busy machine
+        self.bottom_factor = scipy.sparse.linalg.splu(matrix)
 
     def _smooth(self, problem: PoissonProblem, phi: FloatArray, b: FloatArray, order: tuple[int, int]) -> None:
         args = (problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet)
@@ -346,7 +350,7 @@ class _Multigrid:
         entry = self.levels[level]
         problem = entry.problem
         if level == len(self.levels) - 1:
-            return scipy.linalg.cho_solve(self.bottom_factor, (-b).ravel()).reshape(b.shape)
+            return self.bottom_factor.solve((-b).ravel()).reshape(b.shape)
         e = np.zeros_like(b)
         self._smooth(problem, e, b, (0, 1))
         r = np.empty_like(b)

@@ -40,7 +40,7 @@ def _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet):
     if i > 0:
         s += c * phi[i - 1, j, k]
         d += c
-    elif periodic[0]:
+    elif periodic[0] and nx > 1:
         s += c * phi[nx - 1, j, k]
         d += c
     elif dirichlet[0]:
@@ -50,7 +50,7 @@ def _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet):
     if i < nx - 1:
         s += c * phi[i + 1, j, k]
         d += c
-    elif periodic[0]:
+    elif periodic[0] and nx > 1:
         s += c * phi[0, j, k]
         d += c
     elif dirichlet[1]:
@@ -60,7 +60,7 @@ def _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet):
     if j > 0:
         s += c * phi[i, j - 1, k]
         d += c
-    elif periodic[1]:
+    elif periodic[1] and ny > 1:
         s += c * phi[i, ny - 1, k]
         d += c
     elif dirichlet[2]:
@@ -70,7 +70,7 @@ def _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet):
     if j < ny - 1:
         s += c * phi[i, j + 1, k]
         d += c
-    elif periodic[1]:
+    elif periodic[1] and ny > 1:
         s += c * phi[i, 0, k]
         d += c
     elif dirichlet[3]:
@@ -80,7 +80,7 @@ def _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet):
     if k > 0:
         s += c * phi[i, j, k - 1]
         d += c
-    elif periodic[2]:
+    elif periodic[2] and nz > 1:
         s += c * phi[i, j, nz - 1]
         d += c
     elif dirichlet[4]:
@@ -90,7 +90,7 @@ def _neighbour_sum(phi, cx, cy, cz, i, j, k, periodic, dirichlet):
     if k < nz - 1:
         s += c * phi[i, j, k + 1]
         d += c
-    elif periodic[2]:
+    elif periodic[2] and nz > 1:
         s += c * phi[i, j, 0]
         d += c
     elif dirichlet[5]:
@@ -212,6 +212,8 @@ def sor_colour_sweep_reference(phi, rhs, cx, cy, cz, periodic, dirichlet, omega,
     d = np.zeros_like(phi)
     for axis, coeff in enumerate((cx, cy, cz)):
         n = phi.shape[axis]
+        if n == 1 and periodic[axis]:
+            continue  # the neighbour is the cell itself: no flux
         lo, hi, extra = _face_weights(
             coeff, axis, n, bool(periodic[axis]), bool(dirichlet[2 * axis]), bool(dirichlet[2 * axis + 1])
         )

@@ -1,0 +1,130 @@
+"""Variable-density pressure solvers against a direct sparse solve of the same discrete system."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+from coupler.errors import CouplerError
+from coupler.native import pressure_kernels as pk
+from coupler.native.grid import Grid
+from coupler.native.pressure import PoissonProblem, assemble_sparse, solve_fft, solve_pressure
+
+CASES = {
+    # name: (shape, periodic, dirichlet)
+    "closed_open_top": ((12, 6, 10), (False, False, False), (0, 0, 0, 0, 0, 1)),
+    "periodic_x_open_top": ((8, 4, 8), (True, False, False), (0, 0, 0, 0, 0, 1)),
+    "periodic_xy_closed": ((8, 8, 6), (True, True, False), (0, 0, 0, 0, 0, 0)),
+    "slab": ((16, 1, 12), (False, True, False), (0, 0, 0, 0, 0, 1)),
+}
+
+
+def _problem(name: str, contrast: float, seed: int = 3) -> PoissonProblem:
+    shape, periodic, dirichlet = CASES[name]
+    grid = Grid((0.0, 0.0, 0.0), shape, (0.01, 0.02, 0.015), periodic)
+    rng = np.random.default_rng(seed)
+    rho = np.where(rng.random(shape) < 0.5, 1.0, contrast) * 1.2
+    return PoissonProblem.from_density(grid, rho, dirichlet)
+
+
+def _direct(problem: PoissonProblem, rhs: np.ndarray) -> np.ndarray:
+    matrix = assemble_sparse(problem).tocsc()
+    b = rhs.ravel().copy()
+    if problem.singular:
+        # pin the constant: replace the first equation by "phi_0 = 0", then remove the mean
+        b -= b.mean()
+        matrix = matrix.tolil()
+        matrix[0, :] = 0.0
+        matrix[0, 0] = 1.0
+        b[0] = 0.0
+        x = spla.spsolve(matrix.tocsc(), b)
+        return (x - x.mean()).reshape(rhs.shape)
+    return spla.spsolve(matrix, b).reshape(rhs.shape)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_laplacian_kernel_matches_numpy_reference_and_matrix(name: str) -> None:
+    problem = _problem(name, 1000.0)
+    phi = np.random.default_rng(5).standard_normal(problem.shape)
+    fast = problem.apply(phi)
+    slow = pk.apply_laplacian_reference(phi, problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet)
+    matrix = (assemble_sparse(problem) @ phi.ravel()).reshape(phi.shape)
+    scale = np.max(np.abs(slow))
+    assert np.max(np.abs(fast - slow)) <= 1e-13 * scale
+    assert np.max(np.abs(fast - matrix)) <= 1e-13 * scale
+
+
+@pytest.mark.parametrize("colour", [0, 1])
+def test_sor_colour_sweep_matches_numpy_reference(colour: int) -> None:
+    problem = _problem("closed_open_top", 1000.0)
+    rng = np.random.default_rng(7)
+    phi = rng.standard_normal(problem.shape)
+    rhs = rng.standard_normal(problem.shape)
+    fast = phi.copy()
+    slow = phi.copy()
+    args = (problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet, 1.6, colour)
+    pk.sor_colour_sweep(fast, rhs, *args)
+    pk.sor_colour_sweep_reference(slow, rhs, *args)
+    assert np.max(np.abs(fast - slow)) <= 1e-12 * np.max(np.abs(slow))
+
+
+@pytest.mark.parametrize("contrast", [1000.0, 2.65])
+@pytest.mark.parametrize("name", ["closed_open_top", "periodic_xy_closed", "slab"])
+@pytest.mark.parametrize("solver", ["sor", "multigrid"])
+def test_solver_agrees_with_direct_sparse_solve(solver: str, name: str, contrast: float) -> None:
+    """Random density fields of contrast ~830-1000 (air/water) and 2.65 (gravel/water)."""
+    problem = _problem(name, contrast)
+    rhs = np.random.default_rng(11).standard_normal(problem.shape)
+    exact = _direct(problem, rhs)
+    phi, report = solve_pressure(solver, problem, rhs, tolerance=1e-10, max_iterations=100000)
+    relative = np.linalg.norm(phi - exact) / np.linalg.norm(exact)
+    assert relative < 1e-8, (report, relative)
+    assert report.residual <= 1e-10
+    assert report.iterations >= 1
+
+
+@pytest.mark.parametrize(
+    "periodic,dirichlet",
+    [
+        ((True, True, False), (0, 0, 0, 0, 0, 0)),
+        ((False, False, False), (0, 0, 0, 0, 0, 1)),
+        ((False, True, False), (1, 1, 0, 0, 0, 0)),
+        ((True, False, True), (0, 0, 1, 0, 0, 0)),
+    ],
+)
+def test_fft_solve_is_exact_for_uniform_density(periodic, dirichlet) -> None:
+    grid = Grid((0.0, 0.0, 0.0), (8, 6, 10), (0.01, 0.02, 0.015), periodic)
+    problem = PoissonProblem.from_density(grid, np.full(grid.shape, 998.2), dirichlet)
+    assert problem.uniform
+    rhs = np.random.default_rng(2).standard_normal(grid.shape)
+    exact = _direct(problem, rhs)
+    phi, report = solve_fft(problem, rhs)
+    assert np.linalg.norm(phi - exact) / np.linalg.norm(exact) < 1e-10
+    assert report.residual < 1e-12
+
+
+def test_fft_refuses_variable_density() -> None:
+    problem = _problem("closed_open_top", 2.65)
+    with pytest.raises(CouplerError, match="uniform density"):
+        solve_fft(problem, np.ones(problem.shape))
+
+
+def test_sor_reports_when_it_runs_out_of_sweeps() -> None:
+    problem = _problem("closed_open_top", 1000.0)
+    rhs = np.random.default_rng(1).standard_normal(problem.shape)
+    with pytest.raises(CouplerError, match=r"did not reach the relative residual 1e-12 in 20 sweeps"):
+        solve_pressure("sor", problem, rhs, tolerance=1e-12, max_iterations=20)
+
+
+def test_multigrid_is_much_faster_than_sor_in_iterations() -> None:
+    shape = (32, 16, 32)
+    grid = Grid((0.0, 0.0, 0.0), shape, (0.01, 0.01, 0.01))
+    z = grid.mesh_ccc()[2]
+    rho = np.where(z < 0.16, 998.2, 1.204)  # a flat free surface: contrast 829
+    problem = PoissonProblem.from_density(grid, rho, (0, 0, 0, 0, 0, 1))
+    rhs = np.random.default_rng(4).standard_normal(shape)
+    _, mg = solve_pressure("multigrid", problem, rhs, tolerance=1e-8)
+    _, sor = solve_pressure("sor", problem, rhs, tolerance=1e-8, max_iterations=100000)
+    assert mg.iterations <= 40
+    assert sor.iterations >= 5 * mg.iterations
