@@ -40,6 +40,10 @@ namespace
 
 void Foam::couplerChannel::fail(const std::string& what) const
 {
+    // functionObjectList::read() turns errors of a function object's
+    // constructor into warnings and runs on without it: an uncoupled run must
+    // not continue, so this error always ends the process.
+    FatalError.throwExceptions(false);
     FatalErrorInFunction
         << "coupler exchange (" << transport_.c_str() << ", rank " << rank_
         << "): " << what.c_str() << exit(FatalError);
@@ -89,7 +93,22 @@ bool Foam::couplerChannel::peerAlive() const
     {
         return true;
     }
-    return ::kill(pid_t(peerPid_), 0) == 0 || errno == EPERM;
+    if (::kill(pid_t(peerPid_), 0) != 0 && errno != EPERM)
+    {
+        return false;
+    }
+    // A zombie (ended, not yet reaped) still answers kill(0): read its state.
+    std::ifstream stat("/proc/" + std::to_string(peerPid_) + "/stat");
+    std::string line;
+    if (stat && std::getline(stat, line))
+    {
+        const size_t close = line.rfind(')');
+        if (close != std::string::npos && close + 2 < line.size())
+        {
+            return line[close + 2] != 'Z' && line[close + 2] != 'X';
+        }
+    }
+    return true;
 }
 
 
@@ -153,6 +172,18 @@ void Foam::couplerChannel::open()
         }
         if (rc == 0)
         {
+            // Large buffers: a 100k-cell state then crosses in a few system
+            // calls instead of hundreds of 200 kB ping-pongs (root may exceed
+            // the system limit with the FORCE options).
+            int bytes = 32 << 20;
+            if (::setsockopt(fd, SOL_SOCKET, SO_SNDBUFFORCE, &bytes, sizeof(bytes)) != 0)
+            {
+                ::setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &bytes, sizeof(bytes));
+            }
+            if (::setsockopt(fd, SOL_SOCKET, SO_RCVBUFFORCE, &bytes, sizeof(bytes)) != 0)
+            {
+                ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &bytes, sizeof(bytes));
+            }
             fd_ = fd;
             return;
         }

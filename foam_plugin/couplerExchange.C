@@ -11,6 +11,7 @@
 #include "turbulentTransportModel.H"
 #include "addToRunTimeSelectionTable.H"
 
+#include <cstring>
 #include <sstream>
 #include <unistd.h>
 
@@ -231,28 +232,58 @@ void Foam::functionObjects::couplerExchange::receiveSolid()
     }
     if (msg.type != couplerChannel::SOLID)
     {
+        FatalError.throwExceptions(false);
         FatalErrorInFunction
             << "coupler exchange: expected SOLID or STOP, got message type "
             << msg.type << exit(FatalError);
     }
+    // Sparse: count m, then m local cell indices (int64), m alpha, m Us;
+    // every other cell is fluid (alpha = 0, Us = 0).
     volScalarField& alpha = coupler::alphaSolid(mesh_);
     volVectorField& Us = coupler::solidVelocity(mesh_);
-    const size_t n = size_t(mesh_.nCells());
-    const size_t expected = n*sizeof(scalar)*4;
-    if (msg.data.size() != expected)
+    const label n = mesh_.nCells();
+    int64_t m = -1;
+    if (msg.data.size() >= sizeof(int64_t))
     {
-        FatalErrorInFunction
-            << "coupler exchange: SOLID carries " << msg.data.size()
-            << " bytes, expected " << expected << " (alpha + Us for "
-            << n << " cells)" << exit(FatalError);
+        std::memcpy(&m, msg.data.data(), sizeof(int64_t));
     }
-    std::memcpy(alpha.primitiveFieldRef().data(), msg.data.data(), n*sizeof(scalar));
-    std::memcpy
-    (
-        reinterpret_cast<char*>(Us.primitiveFieldRef().data()),
-        msg.data.data() + n*sizeof(scalar),
-        3*n*sizeof(scalar)
-    );
+    const size_t expected =
+        sizeof(int64_t) + size_t(m < 0 ? 0 : m)*(sizeof(int64_t) + 4*sizeof(scalar));
+    if (m < 0 || m > n || msg.data.size() != expected)
+    {
+        FatalError.throwExceptions(false);
+        FatalErrorInFunction
+            << "coupler exchange: SOLID of " << msg.data.size()
+            << " bytes does not hold a solid of " << m << " cells out of "
+            << n << exit(FatalError);
+    }
+    const char* cursor = msg.data.data() + sizeof(int64_t);
+    std::vector<int64_t> cellsIn(m);
+    std::memcpy(cellsIn.data(), cursor, m*sizeof(int64_t));
+    cursor += m*sizeof(int64_t);
+    std::vector<scalar> alphaIn(m);
+    std::memcpy(alphaIn.data(), cursor, m*sizeof(scalar));
+    cursor += m*sizeof(scalar);
+    std::vector<vector> usIn(m);
+    std::memcpy(static_cast<void*>(usIn.data()), cursor, m*sizeof(vector));
+
+    scalarField& a = alpha.primitiveFieldRef();
+    vectorField& us = Us.primitiveFieldRef();
+    a = 0;
+    us = Zero;
+    for (int64_t k = 0; k < m; ++k)
+    {
+        const int64_t c = cellsIn[k];
+        if (c < 0 || c >= n)
+        {
+            FatalError.throwExceptions(false);
+            FatalErrorInFunction
+                << "coupler exchange: SOLID names cell " << c << " of a mesh of "
+                << n << " cells" << exit(FatalError);
+        }
+        a[c] = alphaIn[k];
+        us[c] = usIn[k];
+    }
     alpha.correctBoundaryConditions();
     Us.correctBoundaryConditions();
 }
@@ -276,11 +307,15 @@ Foam::functionObjects::couplerExchange::couplerExchange
 {
     read(dict);
 
+    FatalIOError.throwExceptions(false);
     const word transport = dict.get<word>("transport");
     const fileName address = dict.getOrDefault<fileName>("address", fileName());
     const label port = dict.getOrDefault<label>("port", 0);
     const scalar timeout = dict.getOrDefault<scalar>("timeout", 30);
     const label peerPid = dict.getOrDefault<label>("peerPid", 0);
+    // Configuration errors end the run (see couplerChannel::fail).
+    FatalError.throwExceptions(false);
+    FatalIOError.throwExceptions(false);
     if ((transport == "unix" || transport == "file") && address.empty())
     {
         FatalIOErrorInFunction(dict)

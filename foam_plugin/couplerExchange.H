@@ -13,7 +13,8 @@ Description
     one connection per rank), then block for the solid of the first step.
     Every time step: send STATE (time, deltaT, the listed fields: by default
     p, U, rho and forceDensity) and block until the orchestrator answers
-    SOLID (alpha.solid [-] and Us [m/s] per cell) or STOP (OpenFOAM writes
+    SOLID (alpha.solid [-] and Us [m/s] of the cells with alpha.solid > 0,
+    sparse: count, local cell indices, values) or STOP (OpenFOAM writes
     and ends).  After the last step END is sent.
 
     forceDensity [N/m3] is the integrand of the fluid force on a grain, thesis

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from coupler.foam.fields import FoamField, write_field
 from coupler.foam.dictionary import Dimensions
+from coupler.foam.fields import FoamField, write_field
 
 __all__ = ["BoxCase", "foam_env", "require_openfoam", "run_foam", "write_box_case"]
 
@@ -140,7 +140,8 @@ laplacianSchemes { default Gauss linear corrected; }
 interpolationSchemes { default linear; }
 snGradSchemes { default corrected; }
 """)
-    alpha_solver = """ "alpha.water.*" { nAlphaCorr 1; nAlphaSubCycles 1; cAlpha 1; MULESCorr no; nLimiterIter 3; }""" if interfoam else ""
+    alpha_solver = (' "alpha.water.*" { nAlphaCorr 1; nAlphaSubCycles 1; cAlpha 1; MULESCorr no; nLimiterIter 3; }'
+                    if interfoam else "")
     put("system/fvSolution", "dictionary", f"""
 solvers
 {{

@@ -1,0 +1,242 @@
+"""Exchange between the real interFoam (plugin loaded) and coupler's Python end, every transport.
+
+- 100 steps at about 100k cells per transport, with the round-trip time printed;
+- a dead Python peer (SIGKILL) makes OpenFOAM exit non-zero within the timeout, and coupler's
+  :func:`foam_exit_error` reports the cause; a silent one likewise, after the timeout;
+- a dead OpenFOAM (SIGKILL) or a silent one (SIGSTOP) makes coupler raise within the timeout;
+- a stop command makes OpenFOAM write its fields and end with status 0.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coupler.errors import ExternalCodeError
+from coupler.foam.exchange import TRANSPORTS, FoamExchange, foam_exit_error
+from coupler.foam.fields import read_field
+from coupler.foam.setup import plugin_library_path
+from tests.integration.foam_box_case import foam_env, require_openfoam, write_box_case
+
+pytestmark = pytest.mark.openfoam
+
+REPO = Path(__file__).resolve().parents[2]
+TIMEOUT = 5.0  # s, exchange timeout of the failure tests
+SMALL = ((16, 16, 16), (0.08, 0.08, 0.08))
+
+
+@pytest.fixture(scope="module")
+def plugin() -> Path:
+    require_openfoam()
+    return plugin_library_path()
+
+
+def _start(case_root: Path, solver: str = "interFoam") -> tuple[subprocess.Popen[bytes], Path]:
+    log = case_root / f"log.{solver}"
+    with log.open("w") as handle:
+        proc = subprocess.Popen([solver, "-case", str(case_root)], stdout=handle, stderr=subprocess.STDOUT,
+                                env=foam_env())
+    return proc, log
+
+
+def _block_solid(centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A solid cube in the lower middle of the box moving at 0.05 m/s in x."""
+    lo, hi = centres.min(axis=0), centres.max(axis=0)
+    mid = 0.5 * (lo + hi)
+    inside = np.all(np.abs(centres - [mid[0], mid[1], lo[2] + 0.3 * (hi[2] - lo[2])]) < 0.15 * (hi - lo), axis=1)
+    us = np.zeros((centres.shape[0], 3))
+    us[inside] = (0.05, 0.0, 0.0)
+    return inside.astype(float), us
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_hundred_steps_at_100k_cells(plugin: Path, tmp_path: Path, transport: str) -> None:
+    shape, length = (47, 47, 47), (0.1, 0.1, 0.1)
+    steps = 100
+    with FoamExchange(transport, tmp_path / "run", timeout=60.0) as ex:
+        # pimpleFoam (measured 0.14 s of CPU per step here against 0.30 s for interFoam) in a
+        # closed box with a moving solid block; the pressure solve is capped at 2 GAMG cycles:
+        # the exchange is what is tested, interFoam's is covered by the smaller tests.
+        case = write_box_case(tmp_path / "case", shape, length, plugin, steps=steps, dt=1e-3, p_max_iter=2,
+                              solver="pimpleFoam", function_object=ex.function_object_text(plugin))
+        proc, log = _start(case.root, "pimpleFoam")
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            assert geo.n_cells == 47**3 == 103823
+            assert abs(geo.volumes.sum() - 1e-3) < 1e-15
+            alpha, us = _block_solid(geo.centres)
+            ex.send_solid(alpha, us)
+            round_trip, step_time, n = [], [], 0
+            while (state := ex.receive()) is not None:
+                ex.send_solid(alpha, us)  # answer first: the checks below are not part of the round trip
+                n += 1
+                assert state.time_index == n
+                assert state.fields["U"].shape == (geo.n_cells, 3)
+                solid = alpha > 0
+                # The block cells carry the reset velocity: the exchanged Us reached the fvOption.
+                assert np.max(np.abs(state.fields["U"][solid] - us[solid])) <= 1e-10
+                assert np.count_nonzero(np.any(state.fields["forceDensity"] != 0, axis=1)) <= solid.sum()
+                if n > 1:
+                    round_trip.append(state.exchange_seconds)
+                    step_time.append(state.step_seconds)
+            assert proc.wait(timeout=60) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert n == steps
+    rt, st = 1e3 * np.median(round_trip), 1e3 * np.median(step_time)
+    print(f"\n{transport}: {geo.n_cells} cells, {n} steps: round trip {rt:.2f} ms/step (median), "
+          f"solver step {st:.1f} ms, ratio {rt / st:.3f}")
+    assert rt > 0 and st > 0
+
+
+PEER = """
+import json, sys
+import numpy as np
+from coupler.foam.exchange import FoamExchange
+ex = FoamExchange(sys.argv[1], sys.argv[2], timeout=float(sys.argv[3]))
+print(json.dumps({"function_object": ex.function_object_text(sys.argv[4])}), flush=True)
+geo = ex.accept()
+alpha = np.zeros(geo.n_cells); us = np.zeros((geo.n_cells, 3))
+ex.send_solid(alpha, us)
+while ex.receive() is not None:
+    print("step", flush=True)
+    ex.send_solid(alpha, us)
+"""
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_killed_python_peer_ends_openfoam(plugin: Path, tmp_path: Path, transport: str) -> None:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    peer = subprocess.Popen([sys.executable, "-c", PEER, transport, str(tmp_path / "run"), str(TIMEOUT),
+                             str(plugin)], stdout=subprocess.PIPE, text=True, env=env)
+    proc = None
+    try:
+        assert peer.stdout is not None
+        entry = json.loads(peer.stdout.readline())["function_object"]
+        case = write_box_case(tmp_path / "case", *SMALL, plugin, steps=10000, water_level=0.05,
+                              function_object=entry)
+        proc, log = _start(case.root)
+        for _ in range(3):
+            assert peer.stdout.readline().strip() == "step"
+        peer.kill()
+        killed = time.monotonic()
+        status = proc.wait(timeout=TIMEOUT + 10)
+        elapsed = time.monotonic() - killed
+    finally:
+        peer.kill()
+        peer.wait()
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+    assert status != 0
+    assert elapsed < TIMEOUT + 2
+    message = str(foam_exit_error(proc, log))
+    print(f"\n{transport}: OpenFOAM ended {elapsed:.2f} s after the peer was killed: {message}")
+    assert "status 1" in message
+    assert "peer closed the connection" in message or "is gone" in message or "peer gone" in message
+
+
+def test_silent_python_peer_ends_openfoam_after_the_timeout(plugin: Path, tmp_path: Path) -> None:
+    with FoamExchange("unix", tmp_path / "run", timeout=TIMEOUT) as ex:
+        case = write_box_case(tmp_path / "case", *SMALL, plugin, steps=10, water_level=0.05,
+                              function_object=ex.function_object_text(plugin))
+        proc, log = _start(case.root)
+        try:
+            ex.attach(proc, log)
+            ex.accept()
+            start = time.monotonic()  # never answer
+            status = proc.wait(timeout=TIMEOUT + 10)
+            elapsed = time.monotonic() - start
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert status != 0
+    assert TIMEOUT - 0.5 < elapsed < TIMEOUT + 3
+    assert "peer silent for 5 s" in str(foam_exit_error(proc, log))
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_killed_openfoam_is_reported(plugin: Path, tmp_path: Path, transport: str) -> None:
+    with FoamExchange(transport, tmp_path / "run", timeout=TIMEOUT) as ex:
+        case = write_box_case(tmp_path / "case", *SMALL, plugin, steps=10000, water_level=0.05,
+                              function_object=ex.function_object_text(plugin))
+        proc, log = _start(case.root)
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            alpha, us = np.zeros(geo.n_cells), np.zeros((geo.n_cells, 3))
+            ex.send_solid(alpha, us)
+            for _ in range(3):
+                assert ex.receive() is not None
+                ex.send_solid(alpha, us)
+            proc.kill()
+            killed = time.monotonic()
+            with pytest.raises(ExternalCodeError) as info:
+                while ex.receive() is not None:
+                    ex.send_solid(alpha, us)
+            elapsed = time.monotonic() - killed
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+    print(f"\n{transport}: coupler reported {elapsed:.2f} s after OpenFOAM was killed: {info.value}")
+    assert elapsed < TIMEOUT
+    assert "OpenFOAM exited with status -9" in str(info.value)
+
+
+def test_silent_openfoam_is_reported_after_the_timeout(plugin: Path, tmp_path: Path) -> None:
+    with FoamExchange("tcp", tmp_path / "run", timeout=TIMEOUT) as ex:
+        case = write_box_case(tmp_path / "case", *SMALL, plugin, steps=10000, water_level=0.05,
+                              function_object=ex.function_object_text(plugin))
+        proc, log = _start(case.root)
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            os.kill(proc.pid, signal.SIGSTOP)
+            start = time.monotonic()
+            ex.send_solid(np.zeros(geo.n_cells), np.zeros((geo.n_cells, 3)))
+            with pytest.raises(ExternalCodeError, match="OpenFOAM silent for 5 s"):
+                ex.receive()
+            elapsed = time.monotonic() - start
+        finally:
+            proc.kill()
+            os.kill(proc.pid, signal.SIGCONT) if proc.poll() is None else None
+            proc.wait()
+    assert TIMEOUT - 0.5 < elapsed < TIMEOUT + 2
+
+
+def test_stop_command_writes_and_ends(plugin: Path, tmp_path: Path) -> None:
+    with FoamExchange("file", tmp_path / "run", timeout=30.0) as ex:
+        case = write_box_case(tmp_path / "case", *SMALL, plugin, steps=10000, dt=1e-3, water_level=0.05,
+                              function_object=ex.function_object_text(plugin))
+        proc, log = _start(case.root)
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            alpha, us = _block_solid(geo.centres)
+            ex.send_solid(alpha, us)
+            for _ in range(4):
+                state = ex.receive()
+                assert state is not None
+                ex.send_solid(alpha, us)
+            state = ex.receive()
+            assert state is not None and state.time_index == 5
+            ex.stop()
+            assert proc.wait(timeout=30) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    written = case.root / "0.005"
+    assert written.is_dir(), sorted(p.name for p in case.root.iterdir())
+    u = read_field(written / "U").internal_values(geo.n_cells)
+    np.testing.assert_allclose(u, state.fields["U"], rtol=0, atol=0)
+    assert "stop requested" in log.read_text()
