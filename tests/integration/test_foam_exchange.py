@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -240,3 +241,50 @@ def test_stop_command_writes_and_ends(plugin: Path, tmp_path: Path) -> None:
     u = read_field(written / "U").internal_values(geo.n_cells)
     np.testing.assert_allclose(u, state.fields["U"], rtol=0, atol=0)
     assert "stop requested" in log.read_text()
+
+
+@pytest.mark.parametrize("transport", ["unix", "file"])
+def test_two_ranks_one_connection_each_with_the_cell_mapping(plugin: Path, tmp_path: Path, transport: str) -> None:
+    """decomposePar + mpirun -np 2: each rank connects; coupler assembles the global cells."""
+    if shutil.which("mpirun") is None or shutil.which("decomposePar") is None:
+        require_openfoam()
+        pytest.skip("mpirun or decomposePar not found") if os.environ.get("CI", "") != "true" else pytest.fail(
+            "mpirun or decomposePar not found")
+    shape, length = SMALL
+    with FoamExchange(transport, tmp_path / "run", n_ranks=2, timeout=30.0) as ex:
+        case = write_box_case(tmp_path / "case", shape, length, plugin, steps=3, water_level=0.05,
+                              function_object=ex.function_object_text(plugin))
+        (case.root / "system/decomposeParDict").write_text(
+            'FoamFile { version 2.0; format ascii; class dictionary; object decomposeParDict; }\n'
+            "numberOfSubdomains 2;\nmethod simple;\nsimpleCoeffs { n (2 1 1); delta 0.001; }\n")
+        result = subprocess.run(["decomposePar", "-case", str(case.root)], capture_output=True, text=True,
+                                env=foam_env(), check=False)
+        assert result.returncode == 0, result.stdout[-2000:]
+        log = case.root / "log.interFoam"
+        with log.open("w") as handle:
+            proc = subprocess.Popen(["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", "2", "interFoam",
+                                     "-parallel", "-case", str(case.root)], stdout=handle,
+                                    stderr=subprocess.STDOUT, env=foam_env())
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            assert geo.n_ranks == 2 and len(set(geo.pids)) == 2
+            np.testing.assert_allclose(geo.centres, case.centres, rtol=0, atol=1e-12)
+            alpha, _ = _block_solid(geo.centres)
+            solid = alpha > 0
+            us = np.zeros((geo.n_cells, 3))  # a fixed block: its force density is the buoyancy
+            ex.send_solid(alpha, us)
+            steps = 0
+            while (state := ex.receive()) is not None:
+                steps += 1
+                assert np.max(np.abs(state.fields["U"][solid] - us[solid])) <= 1e-10
+                assert np.all(state.fields["forceDensity"][~solid] == 0.0)
+                # Still water: the buoyancy of the block, rho g per unit volume, in every solid cell
+                # (cells on the processor boundary included).
+                assert np.max(np.abs(state.fields["forceDensity"][solid, 2] / (998.2 * 9.81) - 1)) < 0.01
+                ex.send_solid(alpha, us)
+            assert proc.wait(timeout=60) == 0, log.read_text()[-2000:]
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert steps == 3
