@@ -1,0 +1,382 @@
+"""Contact forces between spheres of clumps, fixed bed spheres and wall planes.
+
+Pure numba kernels. One contact law, two stiffness models:
+
+* ``model = 0`` (Hooke, the thesis's Voigt model): normal spring ``k_n``, tangential
+  spring ``k_t``, dashpots ``c = 2 zeta sqrt(k m_eff)`` with
+  ``zeta = -ln e / sqrt(pi^2 + ln^2 e)``, Coulomb slider ``|F_t| <= mu |F_n|``.
+* ``model = 1`` (Hertz-Mindlin, the LIGGGHTS default ``model hertz tangential history``):
+  ``k_n = 4/3 E* sqrt(R* delta)``, ``k_t = 8 G* sqrt(R* delta)``,
+  ``gamma = -2 sqrt(5/6) beta sqrt(S m_eff)``, ``beta = ln e / sqrt(ln^2 e + pi^2)``,
+  ``S_n = 2 E* sqrt(R* delta)``, ``S_t = k_t``.
+
+Notes
+-----
+Sign conventions follow the thesis (A.3.103-A.3.115): ``xi`` points from sphere i to
+sphere j (A.3.74), the relative displacement is counted positive when it compresses
+(A.3.105), forces ``F_hat`` are positive in compression and are taken back to the
+global frame with the inverse transform (A.3.114-A.3.115): the force on i is
+``-(F_xi e_xi + F_eta e_eta + F_zeta e_zeta)``.
+
+The normal elastic force is ``k_n delta`` (the sum of the increments of A.3.104,
+evaluated without accumulated round-off). The tangential displacement history
+``s`` (m) is kept per contact pair across steps as a global vector in the tangent
+plane; at each step it is carried into the current tangent plane (projection on the
+current ``e_eta``, ``e_zeta``, length preserved), then incremented by the local
+components of the relative displacement (A.3.107) of the contact points. The contact
+point velocities include the rotation ``omega x a`` with lever arm ``a`` from the body
+centre through the sphere centre to the contact point; this is the rotational part of
+A.3.111-A.3.113 (``r_i dphi_i + r_j dphi_j``) with the lever arm from each sphere
+centre ``a_i = r_i - delta/2`` (the middle of the overlap) instead of ``r_i``. With
+that single contact point, pair forces exert no net torque: angular momentum is
+conserved to round-off with friction too.
+
+Vertical normals: the thesis frame takes ``e_eta`` horizontal (A.3.88), undefined when
+``l^2 + m^2 = 0``. There we take the limit ``theta = 0``: ``e_eta = e_y``,
+``e_zeta = -n e_x`` (right-handed). The choice cannot change the force, because the
+history is stored as a global vector and the tangential force is the vector
+``k_t s + c_t u_t`` whatever basis of the tangent plane is used to write it.
+
+References
+----------
+Thesis appendix A.3.4, Eqs. (A.3.71)-(A.3.115).
+Di Renzo & Di Maio (2004), Chem. Eng. Sci. 59, 525 (Hertz-Mindlin no-slip, as in LIGGGHTS).
+"""
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "local_frame",
+    "contact_force",
+    "sphere_pair_forces",
+    "gather_body_forces",
+]
+
+
+@njit(cache=True)
+def local_frame(nx, ny, nz):  # pragma: no cover - numba
+    """Thesis local basis ``e_eta``, ``e_zeta`` for the unit normal ``e_xi = (l, m, n)``.
+
+    Eqs. (A.3.87)-(A.3.89); for ``l^2 + m^2 = 0`` the limit ``theta = 0`` (see module notes).
+
+    Returns
+    -------
+    tuple of 6 floats
+        ``(eta_x, eta_y, eta_z, zeta_x, zeta_y, zeta_z)``.
+    """
+    h = np.sqrt(nx * nx + ny * ny)
+    if h < 1e-12:
+        return 0.0, 1.0, 0.0, -nz, 0.0, 0.0
+    inv = 1.0 / h
+    return -ny * inv, nx * inv, 0.0, -nx * nz * inv, -ny * nz * inv, h
+
+
+@njit(cache=True)
+def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
+                  model, kn, kt, damping, e_star, g_star, mu):  # pragma: no cover - numba
+    """Voigt / Hertz-Mindlin force on sphere i of one contact; updates ``shear`` in place.
+
+    Parameters
+    ----------
+    nx, ny, nz : float
+        Unit normal from i to j (``e_xi``, A.3.74).
+    delta : float
+        Overlap, m (> 0).
+    ux, uy, uz : float
+        Velocity of i's contact point relative to j's, m/s (compression positive along n).
+    shear : (3,) float64
+        Tangential displacement history, m (global vector), updated.
+    m_eff : float
+        Effective mass, kg.
+    r_eff : float
+        Effective radius, m (Hertz only).
+    dt : float
+        Time step, s.
+    model : int
+        0 Hooke (Voigt), 1 Hertz-Mindlin.
+    kn, kt : float
+        Hooke stiffnesses, N/m.
+    damping : float
+        Hooke: damping ratio zeta; Hertz: ``-2 sqrt(5/6) beta``.
+    e_star, g_star : float
+        Hertz effective Young's and shear moduli, Pa.
+    mu : float
+        Coulomb friction coefficient.
+
+    Returns
+    -------
+    tuple of 3 floats
+        Force on sphere i, N, global frame (A.3.115).
+    """
+    un = ux * nx + uy * ny + uz * nz
+    if model == 0:
+        knn = kn
+        ktt = kt
+        cn = 2.0 * damping * np.sqrt(kn * m_eff)
+        ct = 2.0 * damping * np.sqrt(kt * m_eff)
+    else:
+        sq = np.sqrt(r_eff * delta)
+        knn = 4.0 / 3.0 * e_star * sq
+        ktt = 8.0 * g_star * sq
+        cn = damping * np.sqrt(2.0 * e_star * sq * m_eff)
+        ct = damping * np.sqrt(ktt * m_eff)
+    f_xi = knn * delta + cn * un  # A.3.104 plus the dashpot
+    ex, ey, ez, zx, zy, zz = local_frame(nx, ny, nz)
+    # carry the history into the current tangent plane, keeping its length
+    s_eta = shear[0] * ex + shear[1] * ey + shear[2] * ez
+    s_zeta = shear[0] * zx + shear[1] * zy + shear[2] * zz
+    old2 = shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]
+    new2 = s_eta * s_eta + s_zeta * s_zeta
+    if new2 > 0.0:
+        scale = np.sqrt(old2 / new2)
+        s_eta *= scale
+        s_zeta *= scale
+    u_eta = ux * ex + uy * ey + uz * ez
+    u_zeta = ux * zx + uy * zy + uz * zz
+    s_eta += u_eta * dt  # A.3.107 / A.3.113 increments
+    s_zeta += u_zeta * dt
+    f_eta = ktt * s_eta + ct * u_eta
+    f_zeta = ktt * s_zeta + ct * u_zeta
+    ft = np.sqrt(f_eta * f_eta + f_zeta * f_zeta)
+    fmax = mu * abs(f_xi)
+    if ft > fmax:
+        # Coulomb slider: cap, and keep the spring consistent with the capped force
+        r = fmax / ft
+        f_eta *= r
+        f_zeta *= r
+        if ktt > 0.0:
+            s_eta = (f_eta - ct * u_eta) / ktt
+            s_zeta = (f_zeta - ct * u_zeta) / ktt
+        else:
+            s_eta = 0.0
+            s_zeta = 0.0
+    shear[0] = s_eta * ex + s_zeta * zx
+    shear[1] = s_eta * ey + s_zeta * zy
+    shear[2] = s_eta * ez + s_zeta * zz
+    return (-(f_xi * nx + f_eta * ex + f_zeta * zx),
+            -(f_xi * ny + f_eta * ey + f_zeta * zy),
+            -(f_xi * nz + f_eta * ez + f_zeta * zz))
+
+
+@njit(cache=True)
+def _min_image(d, length, periodic):  # pragma: no cover - numba
+    if periodic:
+        return d - length * np.floor(d / length + 0.5)
+    return d
+
+
+@njit(cache=True, parallel=True)
+def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
+                       position, velocity, omega, mass, active,
+                       row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
+                       box_length, periodic, dt,
+                       model, kn, kt, damping, e_star, g_star, mu):
+    """Forces of all listed sphere pairs (moving-moving and moving-fixed).
+
+    Parameters
+    ----------
+    sphere_position : (S + M, 3) float64, m
+        Moving sphere centres followed by the M fixed bed spheres.
+    sphere_radius : (S + M,) float64, m
+    sphere_body : (S + M,) int64
+        Body of each sphere, -1 for fixed spheres.
+    n_moving : int
+        S, number of moving spheres (rows of the list).
+    position, velocity, omega : (N, 3) float64
+        Body centre of mass (m), velocity (m/s), world angular velocity (rad/s).
+    mass : (N,) float64, kg
+    active : (N,) bool
+    row_start : (S + 1,) int64
+        CSR row pointers of the Verlet list (pairs i < j).
+    neighbour : (K,) int64
+        Partner j of each listed pair.
+    shear : (K, 3) float64, m
+        Tangential history per pair, updated.
+    pair_force : (K, 3) float64, N
+        Output: force on i.
+    pair_torque_arm : (K, 5) float64
+        Output: ``n x F`` (3 components, N) and the lever arms ``a_i, a_j`` (m) from the sphere
+        centres to the contact point.
+    in_contact : (K,) bool
+        Output.
+    box_length : (3,) float64, m
+        Domain lengths (used on periodic axes).
+    periodic : (3,) bool
+    dt : float, s
+    model, kn, kt, damping, e_star, g_star, mu
+        Contact law, see :func:`contact_force`.
+    """
+    for i in prange(n_moving):
+        bi = sphere_body[i]
+        ri = sphere_radius[i]
+        for k in range(row_start[i], row_start[i + 1]):
+            j = neighbour[k]
+            bj = sphere_body[j]
+            rj = sphere_radius[j]
+            dx = _min_image(sphere_position[j, 0] - sphere_position[i, 0], box_length[0], periodic[0])
+            dy = _min_image(sphere_position[j, 1] - sphere_position[i, 1], box_length[1], periodic[1])
+            dz = _min_image(sphere_position[j, 2] - sphere_position[i, 2], box_length[2], periodic[2])
+            d2 = dx * dx + dy * dy + dz * dz
+            rsum = ri + rj
+            alive = active[bi] and (bj < 0 or active[bj])
+            if d2 >= rsum * rsum or not alive or d2 == 0.0:
+                in_contact[k] = False
+                for c in range(3):
+                    shear[k, c] = 0.0
+                    pair_force[k, c] = 0.0
+                continue
+            dist = np.sqrt(d2)
+            nx = dx / dist
+            ny = dy / dist
+            nz = dz / dist
+            delta = rsum - dist
+            ai = ri - 0.5 * delta
+            aj = rj - 0.5 * delta
+            axi = sphere_position[i, 0] - position[bi, 0] + ai * nx
+            ayi = sphere_position[i, 1] - position[bi, 1] + ai * ny
+            azi = sphere_position[i, 2] - position[bi, 2] + ai * nz
+            ux = velocity[bi, 0] + omega[bi, 1] * azi - omega[bi, 2] * ayi
+            uy = velocity[bi, 1] + omega[bi, 2] * axi - omega[bi, 0] * azi
+            uz = velocity[bi, 2] + omega[bi, 0] * ayi - omega[bi, 1] * axi
+            if bj >= 0:
+                axj = sphere_position[j, 0] - position[bj, 0] - aj * nx
+                ayj = sphere_position[j, 1] - position[bj, 1] - aj * ny
+                azj = sphere_position[j, 2] - position[bj, 2] - aj * nz
+                ux -= velocity[bj, 0] + omega[bj, 1] * azj - omega[bj, 2] * ayj
+                uy -= velocity[bj, 1] + omega[bj, 2] * axj - omega[bj, 0] * azj
+                uz -= velocity[bj, 2] + omega[bj, 0] * ayj - omega[bj, 1] * axj
+                m_eff = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+            else:
+                m_eff = mass[bi]
+            r_eff = ri * rj / rsum
+            fx, fy, fz = contact_force(nx, ny, nz, delta, ux, uy, uz, shear[k], m_eff, r_eff, dt,
+                                       model, kn, kt, damping, e_star, g_star, mu)
+            pair_force[k, 0] = fx
+            pair_force[k, 1] = fy
+            pair_force[k, 2] = fz
+            pair_torque_arm[k, 0] = ny * fz - nz * fy
+            pair_torque_arm[k, 1] = nz * fx - nx * fz
+            pair_torque_arm[k, 2] = nx * fy - ny * fx
+            pair_torque_arm[k, 3] = ai
+            pair_torque_arm[k, 4] = aj
+            in_contact[k] = True
+
+
+@njit(cache=True, parallel=True)
+def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
+                       position, velocity, omega, mass, active,
+                       row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
+                       wall_point, wall_normal, wall_mu, wall_shear, wall_force, dt,
+                       model, kn, kt, damping, e_star, g_star,
+                       body_force, body_torque):
+    """Sum pair forces per body and add the sphere-wall contacts (one thread per body).
+
+    Parameters
+    ----------
+    body_sphere_start : (N + 1,) int64
+        Spheres of body b are ``body_sphere_start[b] : body_sphere_start[b + 1]``.
+    reverse_start, reverse_pair : int64 arrays
+        Transposed list: the pairs in which sphere s is the partner j.
+    wall_point, wall_normal : (W, 3) float64
+        A point of each wall plane (m) and its unit normal into the domain.
+    wall_mu : (W,) float64
+        Friction coefficient of each wall.
+    wall_shear : (S, W, 3) float64, m
+        Tangential history of sphere-wall contacts, updated.
+    wall_force : (S, W, 3) float64, N
+        Output: force of each wall on each sphere.
+    body_force, body_torque : (N, 3) float64
+        Output: contact force (N) and torque about the centre of mass (N m), world frame.
+
+    Notes
+    -----
+    Torque of a pair on sphere i about its centre: ``a_i n x F``; on j: ``a_j n x F`` (the
+    force on j is -F at the same contact point). The body torque adds ``(c_s - x_G) x F_s``.
+    """
+    n_walls = wall_point.shape[0]
+    for b in prange(position.shape[0]):
+        fbx = 0.0
+        fby = 0.0
+        fbz = 0.0
+        tbx = 0.0
+        tby = 0.0
+        tbz = 0.0
+        if active[b]:
+            for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
+                fx = 0.0
+                fy = 0.0
+                fz = 0.0
+                tx = 0.0
+                ty = 0.0
+                tz = 0.0
+                for k in range(row_start[s], row_start[s + 1]):
+                    if in_contact[k]:
+                        fx += pair_force[k, 0]
+                        fy += pair_force[k, 1]
+                        fz += pair_force[k, 2]
+                        a = pair_torque_arm[k, 3]
+                        tx += a * pair_torque_arm[k, 0]
+                        ty += a * pair_torque_arm[k, 1]
+                        tz += a * pair_torque_arm[k, 2]
+                for m in range(reverse_start[s], reverse_start[s + 1]):
+                    k = reverse_pair[m]
+                    if in_contact[k]:
+                        fx -= pair_force[k, 0]
+                        fy -= pair_force[k, 1]
+                        fz -= pair_force[k, 2]
+                        a = pair_torque_arm[k, 4]
+                        tx += a * pair_torque_arm[k, 0]
+                        ty += a * pair_torque_arm[k, 1]
+                        tz += a * pair_torque_arm[k, 2]
+                rs = sphere_radius[s]
+                for w in range(n_walls):
+                    nwx = wall_normal[w, 0]
+                    nwy = wall_normal[w, 1]
+                    nwz = wall_normal[w, 2]
+                    dist = ((sphere_position[s, 0] - wall_point[w, 0]) * nwx
+                            + (sphere_position[s, 1] - wall_point[w, 1]) * nwy
+                            + (sphere_position[s, 2] - wall_point[w, 2]) * nwz)
+                    delta = rs - dist
+                    if delta <= 0.0:
+                        for c in range(3):
+                            wall_shear[s, w, c] = 0.0
+                            wall_force[s, w, c] = 0.0
+                        continue
+                    a = rs - 0.5 * delta
+                    # normal from the sphere (i) to the wall (j)
+                    nx = -nwx
+                    ny = -nwy
+                    nz = -nwz
+                    ax = sphere_position[s, 0] - position[b, 0] + a * nx
+                    ay = sphere_position[s, 1] - position[b, 1] + a * ny
+                    az = sphere_position[s, 2] - position[b, 2] + a * nz
+                    ux = velocity[b, 0] + omega[b, 1] * az - omega[b, 2] * ay
+                    uy = velocity[b, 1] + omega[b, 2] * ax - omega[b, 0] * az
+                    uz = velocity[b, 2] + omega[b, 0] * ay - omega[b, 1] * ax
+                    wx, wy, wz = contact_force(nx, ny, nz, delta, ux, uy, uz, wall_shear[s, w], mass[b], rs,
+                                               dt, model, kn, kt, damping, e_star, g_star, wall_mu[w])
+                    wall_force[s, w, 0] = wx
+                    wall_force[s, w, 1] = wy
+                    wall_force[s, w, 2] = wz
+                    fx += wx
+                    fy += wy
+                    fz += wz
+                    tx += a * (ny * wz - nz * wy)
+                    ty += a * (nz * wx - nx * wz)
+                    tz += a * (nx * wy - ny * wx)
+                rx = sphere_position[s, 0] - position[b, 0]
+                ry = sphere_position[s, 1] - position[b, 1]
+                rz = sphere_position[s, 2] - position[b, 2]
+                fbx += fx
+                fby += fy
+                fbz += fz
+                tbx += tx + ry * fz - rz * fy
+                tby += ty + rz * fx - rx * fz
+                tbz += tz + rx * fy - ry * fx
+        body_force[b, 0] = fbx
+        body_force[b, 1] = fby
+        body_force[b, 2] = fbz
+        body_torque[b, 0] = tbx
+        body_torque[b, 1] = tby
+        body_torque[b, 2] = tbz

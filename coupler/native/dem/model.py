@@ -1,0 +1,526 @@
+"""``DemModel``: the native DEM of rigid gravel clumps (one step at a time).
+
+The model owns the state and takes steps; the run loop (output, progress) lives in
+:mod:`coupler.native.dem.run`, and the coupled loop (issue 7) drives the same model
+through :meth:`DemModel.step`, :meth:`DemModel.set_external` and the read-only state.
+
+Order of operations of one step: see :mod:`coupler.native.dem.step_kernels`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from coupler.errors import CaseError, CouplerError
+
+from . import step_kernels
+from .contact import ContactLaw
+from .walls import Walls, walls_from_case
+
+__all__ = ["Clump", "DemModel", "SORTS", "DT_FRACTION_MAX"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Neighbour-list sorts; the default (counting) was the faster one here (see benchmarks/dem_throughput.py).
+SORTS = ("counting", "bitonic")
+
+#: Largest DEM step as a fraction of the contact duration (the t_c/20 rule).
+DT_FRACTION_MAX = 0.05
+
+
+@dataclass(frozen=True)
+class Clump:
+    """A rigid clump template in its principal frame (centre of mass at the origin).
+
+    Attributes
+    ----------
+    offsets : (n, 3) float64, m
+        Sphere centres in the body frame.
+    radii : (n,) float64, m
+    mass : float, kg
+    inertia : (3,) float64, kg m^2
+        Principal moments, along body x, y, z.
+    diameter : float, m
+        Equivalent-volume diameter (for output; NaN if unknown).
+    """
+
+    offsets: FloatArray
+    radii: FloatArray
+    mass: float
+    inertia: FloatArray
+    diameter: float = float("nan")
+
+    @classmethod
+    def from_grain(cls, grain: Any) -> Clump:
+        """From a :class:`coupler.grains.Grain` (union mass properties, principal frame)."""
+        spheres = grain.spheres_body
+        return cls(np.asarray(spheres.centres, dtype=np.float64), np.asarray(spheres.radii, dtype=np.float64),
+                   float(grain.mass), np.asarray(grain.principal_moments, dtype=np.float64),
+                   float(grain.equivalent_diameter))
+
+    @classmethod
+    def sphere(cls, radius: float, density: float) -> Clump:
+        """A single solid sphere (m, kg/m^3)."""
+        mass = density * 4.0 / 3.0 * math.pi * radius**3
+        return cls(np.zeros((1, 3)), np.array([radius]), mass, np.full(3, 0.4 * mass * radius**2), 2.0 * radius)
+
+
+def _rotate(q: FloatArray, v: FloatArray, inverse: bool = False) -> FloatArray:
+    """Rotate rows of v by the rows of q (scalar first); inverse: world -> body."""
+    w = q[:, :1]
+    u = q[:, 1:] * (-1.0 if inverse else 1.0)
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+class DemModel:
+    """Rigid clumps of spheres with Voigt / Hertz-Mindlin contacts, walls and fixed bed spheres.
+
+    Parameters
+    ----------
+    clumps : sequence of Clump
+        Templates (one per grain class).
+    class_index : (N,) int
+        Template of each body.
+    position : (N, 3) float64, m
+        Centres of mass.
+    quaternion : (N, 4) float64
+        Orientation, scalar first, body (principal) -> world.
+    velocity : (N, 3) float64, m/s
+    omega : (N, 3) float64, rad/s
+        World-frame angular velocity.
+    law : ContactLaw
+    walls : Walls or None
+        Wall planes, exits and periodic axes (None: none).
+    gravity : (3,) float64, m/s^2
+    domain_lower, domain_upper : (3,) float64, m
+        Box of the neighbour grid (and of the periodic axes).
+    fixed_centres, fixed_radii : arrays or None
+        Immovable spheres of a rough bed (M, 3) and (M,), m.
+    skin : float or None
+        Verlet skin, m (None: 0.25 of the smallest moving sphere radius).
+    sort : {"counting", "bitonic"}
+        Cell-list sort.
+    overlap_tolerance : float
+        Largest initial overlap accepted, as a fraction of the smaller radius.
+    source : str
+        Name used in error messages (the case file).
+    """
+
+    def __init__(
+        self,
+        clumps: Sequence[Clump],
+        class_index: npt.ArrayLike,
+        position: npt.ArrayLike,
+        quaternion: npt.ArrayLike,
+        velocity: npt.ArrayLike,
+        omega: npt.ArrayLike,
+        law: ContactLaw,
+        *,
+        walls: Walls | None = None,
+        gravity: npt.ArrayLike = (0.0, 0.0, -9.81),
+        domain_lower: npt.ArrayLike,
+        domain_upper: npt.ArrayLike,
+        fixed_centres: npt.ArrayLike | None = None,
+        fixed_radii: npt.ArrayLike | None = None,
+        skin: float | None = None,
+        sort: str = "counting",
+        overlap_tolerance: float = 0.01,
+        source: str = "<model>",
+    ) -> None:
+        if sort not in SORTS:
+            raise CouplerError(f"dem sort '{sort}' is not one of {list(SORTS)}")
+        self.source = source
+        self.law = law
+        self.walls = walls if walls is not None else Walls()
+        self.sort = sort
+        cls = np.asarray(class_index, dtype=np.int64).reshape(-1)
+        n = len(cls)
+        self.class_index = cls
+        self.clumps = list(clumps)
+        self._position = np.array(position, dtype=np.float64).reshape(n, 3)
+        q = np.array(quaternion, dtype=np.float64).reshape(n, 4)
+        self._quaternion = q / np.linalg.norm(q, axis=1, keepdims=True)
+        self._velocity = np.array(velocity, dtype=np.float64).reshape(n, 3)
+        self._mass = np.array([self.clumps[k].mass for k in cls], dtype=np.float64)
+        self._inv_mass = 1.0 / self._mass if n else np.zeros(0)
+        self._inertia = np.array([self.clumps[k].inertia for k in cls], dtype=np.float64).reshape(n, 3)
+        omega_w = np.array(omega, dtype=np.float64).reshape(n, 3)
+        self._omega_body = _rotate(self._quaternion, omega_w, inverse=True) if n else np.zeros((0, 3))
+        self._omega = omega_w.copy()
+        self.gravity = np.asarray(gravity, dtype=np.float64).reshape(3)
+        self.lower = np.asarray(domain_lower, dtype=np.float64).reshape(3)
+        self.upper = np.asarray(domain_upper, dtype=np.float64).reshape(3)
+        self.box_length = self.upper - self.lower
+        self.periodic = np.asarray(self.walls.periodic, dtype=np.bool_).reshape(3)
+
+        counts = np.array([len(self.clumps[k].radii) for k in cls], dtype=np.int64)
+        self.body_sphere_start = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts, out=self.body_sphere_start[1:])
+        s = int(self.body_sphere_start[-1])
+        self.n_spheres = s
+        self._sphere_offset = (np.concatenate([self.clumps[k].offsets for k in cls]) if n
+                               else np.zeros((0, 3)))
+        moving_radius = np.concatenate([self.clumps[k].radii for k in cls]) if n else np.zeros(0)
+        fc = np.zeros((0, 3)) if fixed_centres is None else np.asarray(fixed_centres, np.float64).reshape(-1, 3)
+        fr = np.zeros(0) if fixed_radii is None else np.asarray(fixed_radii, np.float64).reshape(-1)
+        self.n_fixed = len(fr)
+        self._all_position = np.zeros((s + self.n_fixed, 3))
+        self._all_position[s:] = fc
+        self._all_radius = np.concatenate([moving_radius, fr])
+        self._all_body = np.concatenate([np.repeat(np.arange(n, dtype=np.int64), counts),
+                                         np.full(self.n_fixed, -1, dtype=np.int64)])
+        if np.any(self._all_radius <= 0.0):
+            raise CouplerError(f"{source}: sphere radii must be > 0")
+        self._active = np.ones(n, dtype=np.bool_)
+        self._exit_time = np.full(n, np.nan)
+        self._external_force = np.zeros((n, 3))
+        self._external_torque = np.zeros((n, 3))
+        self._body_force = np.zeros((n, 3))
+        self._body_torque = np.zeros((n, 3))
+        self._total_force = np.zeros((n, 3))
+        self._total_torque = np.zeros((n, 3))
+        self._velocity_predicted = np.zeros((n, 3))
+        self._omega_predicted = np.zeros((n, 3))
+        self.time = 0.0
+        self.steps = 0
+        self.rebuilds = 0
+        self._image = np.zeros((n, 3))
+
+        r_min = float(moving_radius.min()) if s else 1.0
+        self.skin = 0.25 * r_min if skin is None else float(skin)
+        r_max = float(self._all_radius.max()) if len(self._all_radius) else 1.0
+        cutoff = 2.0 * r_max + self.skin
+        if np.any(self.box_length <= 0.0):
+            raise CouplerError(f"{source}: domain: upper must exceed lower")
+        for a in range(3):
+            if self.periodic[a] and self.box_length[a] < 2.0 * cutoff:
+                raise CaseError(f"{source}: domain: periodic length {self.box_length[a]:.4g} m along "
+                                f"{'xyz'[a]} is below twice the contact cutoff {cutoff:.4g} m")
+        self.n_cells = np.maximum(1, np.floor(self.box_length / cutoff)).astype(np.int64)
+        self.cell_size = self.box_length / self.n_cells
+
+        self._wall_shear = np.zeros((s, len(self.walls.friction), 3))
+        self._wall_force = np.zeros((s, len(self.walls.friction), 3))
+        self._rebuild_spheres()
+        self._check_inside()
+        empty = np.zeros(1, dtype=np.int64)
+        self._lists = self._build_lists(empty, np.zeros(0, np.int64), np.zeros((0, 3)))
+        self._reference = self._all_position[:s].copy()
+        self._compute_forces(dt=0.0)
+        self._check_overlaps(overlap_tolerance)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_case(cls, case: Any, **options: Any) -> DemModel:
+        """The DEM of a case: bodies from :func:`coupler.placement.initial_bodies`, walls from
+        ``case.boundaries`` and ``case.bed``, fixed spheres from :func:`coupler.placement.fixed_bed_spheres`.
+
+        Raises
+        ------
+        CaseError
+            Overlapping or misplaced grains, non-positive stiffness, periodic box too short.
+        """
+        from coupler.placement import fixed_bed_spheres, initial_bodies
+
+        src = case.source_path
+        if case.contact.normal_stiffness <= 0.0 or case.contact.kt <= 0.0:
+            raise CaseError(f"{src}: contact.normal_stiffness: must be > 0")
+        bodies = initial_bodies(case)
+        clumps = [Clump.from_grain(g) for g in bodies.templates]
+        fixed_c, fixed_r = fixed_bed_spheres(case)
+        return cls(clumps, bodies.class_index, bodies.position, bodies.quaternion, bodies.velocity, bodies.omega,
+                   ContactLaw.from_case(case.contact), walls=walls_from_case(case), gravity=case.domain.gravity,
+                   domain_lower=case.domain.lower, domain_upper=case.domain.upper,
+                   fixed_centres=fixed_c, fixed_radii=fixed_r, source=src, **options)
+
+    # ------------------------------------------------------------------ internals
+    def _rebuild_spheres(self) -> None:
+        if self.n_spheres:
+            from .clumps_kernels import rebuild_sphere_positions
+
+            rebuild_sphere_positions(self._position, self._quaternion, self._all_body[:self.n_spheres],
+                                     self._sphere_offset, self._all_position)
+
+    def _build_lists(self, old_start, old_neighbour, old_shear):  # noqa: ANN001, ANN202
+        row_start, neighbour, shear, rev_start, rev_pair = step_kernels.rebuild_lists(
+            self._all_position, self._all_radius, self._all_body, self.n_spheres, self._active,
+            self.lower, self.cell_size, self.n_cells, self.box_length, self.periodic, self.skin,
+            self.sort == "bitonic", old_start, old_neighbour, old_shear)
+        k = len(neighbour)
+        return [row_start, neighbour, shear, np.zeros((k, 3)), np.zeros((k, 5)), np.zeros(k, dtype=np.bool_),
+                rev_start, rev_pair]
+
+    def _compute_forces(self, dt: float) -> None:
+        row_start, neighbour, shear, pair_force, pair_arm, in_contact, rev_start, rev_pair = self._lists
+        step_kernels.compute_forces(
+            self.body_sphere_start, self._all_position, self._all_radius, self._all_body, self.n_spheres,
+            self._position, self._velocity, self._omega, self._mass, self._active,
+            row_start, neighbour, shear, pair_force, pair_arm, in_contact, rev_start, rev_pair,
+            self.walls.point, self.walls.normal, self.walls.friction, self._wall_shear, self._wall_force,
+            self.box_length, self.periodic, dt, *self.law.kernel_args(), self.law.friction,
+            self._body_force, self._body_torque)
+
+    def _check_inside(self) -> None:
+        s = self.n_spheres
+        if not s:
+            return
+        c = self._all_position[:s]
+        r = self._all_radius[:s]
+        body = self._all_body[:s]
+        bad = np.zeros(s, dtype=bool)
+        for a in range(3):
+            if not self.periodic[a]:
+                bad |= (c[:, a] < self.lower[a]) | (c[:, a] > self.upper[a])
+        if bad.any():
+            ids = sorted(set(body[bad].tolist()))
+            raise CaseError(f"{self.source}: grains: bodies {ids[:20]} lie outside the domain "
+                            f"{self.lower.tolist()}..{self.upper.tolist()}")
+        if len(self.walls.friction):
+            depth = r[:, None] - ((c[:, None, :] - self.walls.point[None]) * self.walls.normal[None]).sum(axis=2)
+            worst = (depth / r[:, None]).max(axis=1)
+            bad = worst > 0.01
+            if bad.any():
+                ids = sorted(set(body[bad].tolist()))
+                raise CaseError(f"{self.source}: grains: bodies {ids[:20]} start inside a wall "
+                                f"(deepest {worst.max():.3g} of a radius, tolerance 0.01)")
+
+    def _check_overlaps(self, tolerance: float) -> None:
+        row_start, neighbour, _, _, _, in_contact, _, _ = self._lists
+        if not in_contact.any():
+            return
+        rows = np.repeat(np.arange(self.n_spheres), np.diff(row_start))
+        k = np.nonzero(in_contact)[0]
+        i, j = rows[k], neighbour[k]
+        d = self._all_position[j] - self._all_position[i]
+        d -= self.box_length * np.round(d / self.box_length) * self.periodic
+        delta = self._all_radius[i] + self._all_radius[j] - np.linalg.norm(d, axis=1)
+        rel = delta / np.minimum(self._all_radius[i], self._all_radius[j])
+        bad = rel > tolerance
+        if bad.any():
+            pairs = sorted({(int(self._all_body[a]), int(self._all_body[b])) for a, b in zip(i[bad], j[bad],
+                                                                                               strict=True)})
+            raise CaseError(f"{self.source}: grains: bodies overlap at start beyond {tolerance:g} of a radius "
+                            f"(deepest {rel.max():.3g}); body pairs (-1 = fixed bed) {pairs[:10]}")
+
+    # ------------------------------------------------------------------ time step
+    def contact_duration(self, speed: float | None = None) -> float:
+        """Shortest contact duration t_c (s): two of the lightest bodies (m_eff = m_min / 2).
+
+        For Hertz the impact speed (m/s) is ``speed`` or the largest of the current body
+        speeds, the free-fall speed over the domain height and 0.1 m/s.
+        """
+        m_min = float(self._mass.min()) if len(self._mass) else 1.0
+        r_min = float(self._all_radius[:self.n_spheres].min()) if self.n_spheres else 1.0
+        if speed is None:
+            v = float(np.linalg.norm(self._velocity, axis=1).max()) if len(self._mass) else 0.0
+            fall = math.sqrt(2.0 * float(np.linalg.norm(self.gravity)) * float(self.box_length.max()))
+            speed = max(v, fall, 0.1)
+        return self.law.contact_duration(0.5 * m_min, 0.5 * r_min, speed)
+
+    def stable_dt(self) -> float:
+        """Largest accepted DEM step (s): t_c / 20."""
+        return DT_FRACTION_MAX * self.contact_duration()
+
+    def check_dt(self, dt: float, key: str = "time.dem_dt") -> None:
+        """Refuse a step above t_c/20, naming both numbers."""
+        limit = self.stable_dt()
+        if not dt > 0.0:
+            raise CaseError(f"{self.source}: {key}: must be > 0 (got {dt})")
+        if dt > limit * (1.0 + 1e-9):
+            raise CaseError(f"{self.source}: {key}: {dt:.4g} s exceeds the stable DEM step t_c/20 = {limit:.4g} s "
+                            f"(t_c = {limit / DT_FRACTION_MAX:.4g} s)")
+
+    # ------------------------------------------------------------------ stepping
+    def set_external(self, force: npt.ArrayLike, torque: npt.ArrayLike) -> None:
+        """Hold an external force (N) and torque about the centre of mass (N m), world frame, (N, 3)
+        each, added at every sub-step until changed (the fluid force of a coupled run)."""
+        self._external_force[...] = np.asarray(force, dtype=np.float64).reshape(-1, 3)
+        self._external_torque[...] = np.asarray(torque, dtype=np.float64).reshape(-1, 3)
+
+    def step(self, dt: float, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` steps of ``dt`` (s); refuses ``dt`` above t_c/20."""
+        if n_steps < 1 or len(self._mass) == 0:
+            self.time += dt * max(n_steps, 0)
+            return
+        self.check_dt(dt, key="dem step")
+        before = self._position.copy()
+        row_start, neighbour, shear, pair_force, pair_arm, in_contact, rev_start, rev_pair = self._lists
+        out = step_kernels.advance(
+            int(n_steps), float(dt), float(self.time),
+            self._position, self._quaternion, self._velocity, self._omega_body, self._omega, self._inv_mass,
+            self._mass, self._inertia, self._active, self._exit_time,
+            self.body_sphere_start, self._all_body, self._sphere_offset, self._all_position, self._all_radius,
+            self.n_spheres, self._external_force, self._external_torque, self.gravity,
+            self._body_force, self._body_torque, self._total_force, self._total_torque,
+            row_start, neighbour, shear, pair_force, pair_arm, in_contact, rev_start, rev_pair, self._reference,
+            self.walls.point, self.walls.normal, self.walls.friction, self._wall_shear, self._wall_force,
+            self.lower, self.cell_size, self.n_cells, self.box_length, self.periodic, self.skin,
+            self.sort == "bitonic", self.walls.exit_axis, self.walls.exit_side, self.walls.exit_coordinate,
+            *self.law.kernel_args(), self.law.friction, self._velocity_predicted, self._omega_predicted)
+        self._lists = list(out[:8])
+        self.rebuilds += int(out[8])
+        self.time += n_steps * dt
+        self.steps += n_steps
+        if self.periodic.any():
+            jump = self._position - before
+            self._image -= np.round(jump / self.box_length) * self.periodic
+
+    # ------------------------------------------------------------------ state (read-only views)
+    @staticmethod
+    def _view(a: np.ndarray) -> np.ndarray:
+        v = a.view()
+        v.flags.writeable = False
+        return v
+
+    @property
+    def n_bodies(self) -> int:
+        return len(self._mass)
+
+    @property
+    def position(self) -> FloatArray:
+        """Centres of mass (N, 3), m (wrapped into the box on periodic axes)."""
+        return self._view(self._position)
+
+    @property
+    def unwrapped_position(self) -> FloatArray:
+        """Centres of mass (N, 3), m, unwrapped along periodic axes."""
+        return self._position + self._image * self.box_length
+
+    @property
+    def quaternion(self) -> FloatArray:
+        return self._view(self._quaternion)
+
+    @property
+    def velocity(self) -> FloatArray:
+        return self._view(self._velocity)
+
+    @property
+    def omega(self) -> FloatArray:
+        """World-frame angular velocity (N, 3), rad/s."""
+        return self._view(self._omega)
+
+    @property
+    def omega_body(self) -> FloatArray:
+        """Body-frame angular velocity omega* (N, 3), rad/s."""
+        return self._view(self._omega_body)
+
+    @property
+    def mass(self) -> FloatArray:
+        return self._view(self._mass)
+
+    @property
+    def inertia_principal(self) -> FloatArray:
+        return self._view(self._inertia)
+
+    @property
+    def sphere_position(self) -> FloatArray:
+        """Centres of the moving spheres (S, 3), m."""
+        return self._view(self._all_position[:self.n_spheres])
+
+    @property
+    def sphere_radius(self) -> FloatArray:
+        return self._view(self._all_radius[:self.n_spheres])
+
+    @property
+    def sphere_body(self) -> npt.NDArray[np.int64]:
+        return self._view(self._all_body[:self.n_spheres])
+
+    @property
+    def fixed_position(self) -> FloatArray:
+        return self._view(self._all_position[self.n_spheres:])
+
+    @property
+    def fixed_radius(self) -> FloatArray:
+        return self._view(self._all_radius[self.n_spheres:])
+
+    @property
+    def contact_force(self) -> FloatArray:
+        """Sum of the contact forces on each body (N, 3), N."""
+        return self._view(self._body_force)
+
+    @property
+    def contact_torque(self) -> FloatArray:
+        """Contact torque about each centre of mass (N, 3), N m."""
+        return self._view(self._body_torque)
+
+    @property
+    def active(self) -> npt.NDArray[np.bool_]:
+        return self._view(self._active)
+
+    @property
+    def exit_time(self) -> FloatArray:
+        """Time (s) a body left through an outflow / open face, NaN while inside."""
+        return self._view(self._exit_time)
+
+    def contacts(self) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+        """Current contacts: body_pair (C, 2) (-1: wall or fixed sphere), force on the first (C, 3), N,
+        and the contact point (C, 3), m."""
+        row_start, neighbour, _, pair_force, pair_arm, in_contact, _, _ = self._lists
+        rows = np.repeat(np.arange(self.n_spheres), np.diff(row_start))
+        k = np.nonzero(in_contact)[0]
+        i, j = rows[k], neighbour[k]
+        d = self._all_position[j] - self._all_position[i]
+        d -= self.box_length * np.round(d / self.box_length) * self.periodic
+        n = d / np.linalg.norm(d, axis=1, keepdims=True) if len(k) else np.zeros((0, 3))
+        point = self._all_position[i] + pair_arm[k, 3:4] * n
+        pair = np.stack([self._all_body[i], self._all_body[j]], axis=1)
+        force = pair_force[k]
+        ws, ww = np.nonzero(np.any(self._wall_force != 0.0, axis=2))
+        if len(ws):
+            c = self._all_position[ws]
+            dist = ((c - self.walls.point[ww]) * self.walls.normal[ww]).sum(axis=1)
+            wpoint = c - (0.5 * (self._all_radius[ws] + dist))[:, None] * self.walls.normal[ww]
+            wpair = np.stack([self._all_body[ws], np.full(len(ws), -1)], axis=1)
+            pair = np.concatenate([pair, wpair])
+            force = np.concatenate([force, self._wall_force[ws, ww]])
+            point = np.concatenate([point, wpoint])
+        return pair.astype(np.int64), force, point
+
+    # ------------------------------------------------------------------ diagnostics
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy (J) of the active bodies."""
+        a = self._active
+        return float(0.5 * np.sum(self._mass[a] * np.sum(self._velocity[a] ** 2, axis=1))
+                     + 0.5 * np.sum(self._inertia[a] * self._omega_body[a] ** 2))
+
+    def potential_energy(self) -> float:
+        """Gravitational potential energy -m g . x (J) of the active bodies."""
+        a = self._active
+        return float(-np.sum(self._mass[a] * (self.unwrapped_position[a] @ self.gravity)))
+
+    def linear_momentum(self) -> FloatArray:
+        return (self._mass[:, None] * self._velocity).sum(axis=0)
+
+    def angular_momentum(self) -> FloatArray:
+        """Total angular momentum about the origin (kg m^2/s): orbital plus spin ``q I* omega* q^*``."""
+        spin = _rotate(self._quaternion, self._inertia * self._omega_body)
+        orbital = np.cross(self.unwrapped_position, self._mass[:, None] * self._velocity)
+        return (orbital + spin).sum(axis=0)
+
+    # ------------------------------------------------------------------ checkpoints
+    _STATE = ("_position", "_quaternion", "_velocity", "_omega_body", "_omega", "_active", "_exit_time",
+              "_body_force", "_body_torque", "_wall_shear", "_wall_force", "_reference", "_image",
+              "_external_force", "_external_torque", "_all_position")
+
+    def get_state(self) -> dict[str, Any]:
+        """A deep copy of everything a step depends on (for checkpoints and coupled sub-iterations)."""
+        state = {name: getattr(self, name).copy() for name in self._STATE}
+        state["lists"] = [a.copy() for a in self._lists]
+        state["time"] = self.time
+        state["steps"] = self.steps
+        return state
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state from :meth:`get_state`."""
+        for name in self._STATE:
+            getattr(self, name)[...] = state[name]
+        self._lists = [a.copy() for a in state["lists"]]
+        self.time = float(state["time"])
+        self.steps = int(state["steps"])

@@ -1,0 +1,174 @@
+"""One DEM time step of clumps, fused so that many steps run without leaving numba.
+
+Order of operations of a step (velocity Verlet, kick-drift-kick):
+
+1. half kick with the forces of the previous step: ``v += dt/2 (F/m + g)``,
+   ``omega* += dt/2 I*^-1 N*`` (A.3.186-A.3.187), F = contact + held external force;
+2. drift: ``x += dt v``; torque-free rotation of ``q, omega*`` (A.3.148, A.3.189-A.3.192);
+3. periodic wrap of the centres of mass; bodies whose centre crossed an outflow or open
+   face get ``exit_time`` and are frozen (no motion, no contacts);
+4. sphere centres rebuilt from the poses (A.3.193-A.3.194);
+5. Verlet list rebuilt if a sphere moved more than half the skin (or a body exited),
+   tangential histories carried over;
+6. contact forces at the new positions, with the end-of-step velocities predicted from
+   the half-step ones and the previous forces (:func:`predict_velocity`);
+7. second half kick with the new forces.
+
+Pure numba (arrays and scalars only).
+"""
+
+import numpy as np
+from numba import njit
+
+from .clumps_kernels import drift, kick, omega_world, predict_velocity, rebuild_sphere_positions
+from .contact_kernels import gather_body_forces, sphere_pair_forces
+from .neighbours_kernels import (
+    bitonic_argsort,
+    build_verlet_list,
+    cell_keys,
+    cell_starts,
+    counting_argsort,
+    max_displacement_sq,
+    reverse_list,
+    transfer_history,
+)
+
+__all__ = ["rebuild_lists", "compute_forces", "advance"]
+
+
+@njit(cache=True)
+def rebuild_lists(sphere_position, sphere_radius, sphere_body, n_moving, active,
+                  grid_lower, cell_size, n_cells, box_length, periodic, skin, use_bitonic,
+                  old_start, old_neighbour, old_shear):
+    """Cell lists (sorted cell ids), Verlet list, transferred history, transposed list.
+
+    Returns
+    -------
+    tuple
+        ``(row_start, neighbour, shear, reverse_start, reverse_pair)``.
+    """
+    n_all = sphere_position.shape[0]
+    include = np.empty(n_all, dtype=np.bool_)
+    for s in range(n_all):
+        b = sphere_body[s]
+        include[s] = b < 0 or active[b]
+    keys = cell_keys(sphere_position, include, grid_lower, cell_size, n_cells, box_length, periodic)
+    total = n_cells[0] * n_cells[1] * n_cells[2]
+    if use_bitonic:
+        order = bitonic_argsort(keys)
+    else:
+        order = counting_argsort(keys, total + 1)
+    start = cell_starts(keys, order, total)
+    row_start, neighbour = build_verlet_list(sphere_position, sphere_radius, sphere_body, n_moving, include,
+                                             keys, order, start, n_cells, box_length, periodic, skin)
+    shear = np.zeros((neighbour.shape[0], 3))
+    if old_start.shape[0] == row_start.shape[0]:
+        transfer_history(old_start, old_neighbour, old_shear, row_start, neighbour, shear)
+    reverse_start, reverse_pair = reverse_list(row_start, neighbour, n_all)
+    return row_start, neighbour, shear, reverse_start, reverse_pair
+
+
+@njit(cache=True)
+def compute_forces(body_sphere_start, sphere_position, sphere_radius, sphere_body, n_moving,
+                   position, velocity, omega, mass, active,
+                   row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
+                   reverse_start, reverse_pair,
+                   wall_point, wall_normal, wall_mu, wall_shear, wall_force,
+                   box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu,
+                   body_force, body_torque):
+    """Contact forces and torques on all bodies (pairs, then per-body gather with walls)."""
+    sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
+                       position, velocity, omega, mass, active,
+                       row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
+                       box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu)
+    gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
+                       position, velocity, omega, mass, active,
+                       row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
+                       wall_point, wall_normal, wall_mu, wall_shear, wall_force, dt,
+                       model, kn, kt, damping, e_star, g_star, body_force, body_torque)
+
+
+@njit(cache=True)
+def advance(n_steps, dt, time,
+            position, quaternion, velocity, omega_body, omega, inv_mass, mass, inertia, active, exit_time,
+            body_sphere_start, sphere_body, sphere_offset, sphere_position, sphere_radius, n_moving,
+            external_force, external_torque, gravity, body_force, body_torque, total_force, total_torque,
+            row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact, reverse_start, reverse_pair,
+            reference_position,
+            wall_point, wall_normal, wall_mu, wall_shear, wall_force,
+            grid_lower, cell_size, n_cells, box_length, periodic, skin, use_bitonic,
+            exit_axis, exit_side, exit_coordinate,
+            model, kn, kt, damping, e_star, g_star, mu, velocity_predicted, omega_predicted):
+    """Advance the clumps by ``n_steps`` steps of ``dt`` (s) from ``time`` (s); see module notes.
+
+    Arrays are updated in place. ``body_force``/``body_torque`` must hold the contact
+    forces at the start (from :func:`compute_forces`) and hold those of the end on return.
+
+    Returns
+    -------
+    tuple
+        The possibly rebuilt list arrays ``(row_start, neighbour, shear, pair_force,
+        pair_torque_arm, in_contact, reverse_start, reverse_pair)`` and the number of rebuilds.
+    """
+    n_bodies = position.shape[0]
+    h = 0.5 * dt
+    half_skin2 = 0.25 * skin * skin
+    moving_body = sphere_body[:n_moving]
+    n_rebuilds = 0
+    for step in range(n_steps):
+        for b in range(n_bodies):
+            for c in range(3):
+                total_force[b, c] = body_force[b, c] + external_force[b, c]
+                total_torque[b, c] = body_torque[b, c] + external_torque[b, c]
+        kick(velocity, omega_body, quaternion, total_force, total_torque, inv_mass, inertia, gravity, h, active)
+        drift(position, velocity, quaternion, omega_body, inertia, dt, active)
+        t_new = time + (step + 1) * dt
+        exited = False
+        for b in range(n_bodies):
+            if not active[b]:
+                continue
+            for a in range(3):
+                if periodic[a]:
+                    x = position[b, a] - grid_lower[a]
+                    position[b, a] = grid_lower[a] + x - box_length[a] * np.floor(x / box_length[a])
+            for e in range(exit_axis.shape[0]):
+                a = exit_axis[e]
+                if (exit_side[e] > 0 and position[b, a] > exit_coordinate[e]) or (
+                        exit_side[e] < 0 and position[b, a] < exit_coordinate[e]):
+                    active[b] = False
+                    exit_time[b] = t_new
+                    exited = True
+                    for c in range(3):
+                        velocity[b, c] = 0.0
+                        omega_body[b, c] = 0.0
+                    break
+        rebuild_sphere_positions(position, quaternion, moving_body, sphere_offset, sphere_position)
+        if exited or max_displacement_sq(sphere_position, reference_position, n_moving,
+                                         box_length, periodic) > half_skin2:
+            row_start, neighbour, shear, reverse_start, reverse_pair = rebuild_lists(
+                sphere_position, sphere_radius, sphere_body, n_moving, active,
+                grid_lower, cell_size, n_cells, box_length, periodic, skin, use_bitonic,
+                row_start, neighbour, shear)
+            k = neighbour.shape[0]
+            pair_force = np.zeros((k, 3))
+            pair_torque_arm = np.zeros((k, 5))
+            in_contact = np.zeros(k, dtype=np.bool_)
+            reference_position[:, :] = sphere_position[:n_moving]
+            n_rebuilds += 1
+        predict_velocity(velocity, omega_body, quaternion, total_force, total_torque, inv_mass, inertia,
+                         gravity, h, active, velocity_predicted, omega_predicted)
+        compute_forces(body_sphere_start, sphere_position, sphere_radius, sphere_body, n_moving,
+                       position, velocity_predicted, omega_predicted, mass, active,
+                       row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
+                       reverse_start, reverse_pair,
+                       wall_point, wall_normal, wall_mu, wall_shear, wall_force,
+                       box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu,
+                       body_force, body_torque)
+        for b in range(n_bodies):
+            for c in range(3):
+                total_force[b, c] = body_force[b, c] + external_force[b, c]
+                total_torque[b, c] = body_torque[b, c] + external_torque[b, c]
+        kick(velocity, omega_body, quaternion, total_force, total_torque, inv_mass, inertia, gravity, h, active)
+        omega_world(quaternion, omega_body, omega)
+    return (row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact, reverse_start, reverse_pair,
+            n_rebuilds)
