@@ -35,6 +35,7 @@ from coupler.errors import CouplerError, ExternalCodeError
 
 __all__ = [
     "APT_PACKAGES",
+    "BUILD_PACKAGES",
     "DEB_SRC_FILE",
     "OPENFOAM_SOURCE_PACKAGE",
     "build_environment",
@@ -48,6 +49,8 @@ __all__ = [
 ]
 
 APT_PACKAGES: tuple[str, ...] = ("openfoam", "liggghts", "libliggghts-dev")
+#: Needed to unpack the source package (dpkg-source) and to build wmake and the plugin.
+BUILD_PACKAGES: tuple[str, ...] = ("dpkg-dev", "g++", "make")
 OPENFOAM_SOURCE_PACKAGE = "openfoam"
 DEBIAN_SOURCES = Path("/etc/apt/sources.list.d/debian.sources")
 DEB_SRC_FILE = Path("/etc/apt/sources.list.d/coupler-debian-src.sources")
@@ -259,9 +262,10 @@ def _say(msg: str) -> None:
 
 
 def _step_packages(is_root: bool, log: Path) -> bool:
-    missing = [p for p, ok in _installed_packages(APT_PACKAGES).items() if not ok]
+    wanted = APT_PACKAGES + BUILD_PACKAGES
+    missing = [p for p, ok in _installed_packages(wanted).items() if not ok]
     if not missing:
-        _say(f"packages {' '.join(APT_PACKAGES)}: installed")
+        _say(f"packages {' '.join(wanted)}: installed")
         return True
     if not is_root:
         _say("not root: run these commands, then `coupler setup` again:")
