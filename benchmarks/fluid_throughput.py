@@ -1,0 +1,159 @@
+"""Native one-fluid LES against OpenFOAM's interFoam on the same 3-D dam break.
+
+Runs the collapse of a water column (width a, height 2a; Martin & Moyce 1952) with the native
+solver and with stock interFoam (the case written by ``coupler.foam.case_writer``, GAMG for
+p_rgh) in one run, and prints cell-steps per second of each, their ratio, and the surge-front
+error of each against Martin & Moyce at equal resolution; then a pressure-solver table (SOR,
+multigrid-CG, FFT where valid) on the dam-break density field. The last line is
+``RESULT fluid_native_over_interfoam=<ratio>``.
+
+Usage::
+
+    python benchmarks/fluid_throughput.py [--cells-across 20] [--width-cells 26] [--end-T 3] [--ranks 2]
+
+The defaults give 85 x 26 x 45 = 99,450 cells (20 cells across a).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coupler.case import loads_case
+from coupler.native.free_surface import initial_water_fraction
+from coupler.native.grid import Grid
+from coupler.native.pressure import PoissonProblem, solve_pressure
+from coupler.results import ResultsReader
+from coupler.runner import run_case
+
+A = 0.05715  # m, the larger column of Martin & Moyce (1952)
+G = 9.81
+# Martin & Moyce (1952), Phil. Trans. R. Soc. A 244, Fig. 3, column a = 0.05715 m (public digitisation)
+MM_T = np.array([0.832, 1.219, 1.997, 2.547, 3.345, 4.034])
+MM_Z = np.array([1.217, 1.474, 2.292, 2.995, 4.134, 4.944])
+
+
+def case_text(n: int, width_cells: int, end_T: float, backend: str, ranks: int) -> str:
+    h = A / n
+    lx, ly, lz = round(4.25 * n) * h, width_cells * h, round(2.25 * n) * h
+    t_end = end_T / np.sqrt(2.0 * G / A)
+    return f"""
+name = "dam_break_benchmark"
+[domain]
+lower = [0.0, 0.0, 0.0]
+upper = [{lx!r}, {ly!r}, {lz!r}]
+cell_size = {h!r}
+[fluid]
+free_surface = true
+water_region = {{ lower = [0.0, 0.0, 0.0], upper = [{A!r}, {ly!r}, {2 * A!r}] }}
+[boundaries]
+x_min = {{ type = "free_slip" }}
+x_max = {{ type = "free_slip" }}
+y_min = {{ type = "free_slip" }}
+y_max = {{ type = "free_slip" }}
+z_min = {{ type = "free_slip" }}
+z_max = {{ type = "atmosphere" }}
+[time]
+end = {t_end!r}
+cfl = 0.5
+[output]
+interval = {t_end / 24!r}
+fields = ["alpha_water"]
+vtk = false
+[coupling]
+backend = "{backend}"
+ranks = {ranks}
+"""
+
+
+def front_error(results: Path) -> tuple[float, int]:
+    """Mean relative error of the front Z(T) against Martin & Moyce for 0.8 <= T <= end."""
+    with ResultsReader(results) as reader:
+        times = reader.fluid_time()
+        x = reader.fluid_coordinates()[0]
+        alpha = reader.fluid("alpha_water")
+    dx = x[1] - x[0]
+    T = times * np.sqrt(2.0 * G / A)
+    Z = []
+    for snap in alpha:
+        row = snap[:, :, 0].mean(axis=1)
+        wet = np.nonzero(row > 0.5)[0]
+        Z.append((x[wet[-1]] + 0.5 * dx) / A if wet.size else 0.0)
+    Z = np.array(Z)
+    check = (MM_T >= 0.8) & (T[-1] >= MM_T)
+    errors = np.abs(np.interp(MM_T[check], T, Z) - MM_Z[check]) / MM_Z[check]
+    return float(np.mean(errors)), int(check.sum())
+
+
+def run(backend: str, n: int, width: int, end_T: float, ranks: int, root: Path) -> dict:
+    case = loads_case(case_text(n, width, end_T, backend, ranks), source=f"<benchmark {backend}>")
+    out = root / backend
+    started = time.perf_counter()
+    summary = run_case(case, out)
+    wall = time.perf_counter() - started
+    cells = summary["cells"]
+    steps = summary["steps"]
+    solver_wall = summary.get("solver_wall_s", summary.get("wall_time_s", wall))
+    error, points = front_error(out / "results.h5")
+    return {"cells": cells, "steps": steps, "wall": solver_wall, "rate": cells * steps / solver_wall,
+            "front_error": error, "points": points}
+
+
+def pressure_table(n: int, width: int) -> list[tuple[str, int, float, float]]:
+    """Solve one dam-break pressure system with each solver."""
+    h = A / n
+    grid = Grid((0.0, 0.0, 0.0), (round(4.25 * n), width, round(2.25 * n)), (h, h, h))
+    alpha = initial_water_fraction(grid, None, ((0.0, 0.0, 0.0), (A, width * h, 2 * A)))
+    rho = alpha * 998.2 + (1.0 - alpha) * 1.204
+    dirichlet = (0, 0, 0, 0, 0, 1)
+    rhs = np.random.default_rng(1).standard_normal(grid.shape)
+    rows = []
+    problem = PoissonProblem.from_density(grid, rho, dirichlet)
+    for solver in ("multigrid", "sor"):
+        solve_pressure(solver, problem, rhs, tolerance=1e-2, max_iterations=100000)  # compile
+        _, report = solve_pressure(solver, problem, rhs, tolerance=1e-8, max_iterations=100000)
+        rows.append((f"{solver} (rho ratio 829)", report.iterations, report.seconds, report.residual))
+    uniform = PoissonProblem.from_density(grid, np.full(grid.shape, 998.2), dirichlet)
+    for solver in ("fft", "multigrid"):
+        solve_pressure(solver, uniform, rhs, tolerance=1e-2)
+        _, report = solve_pressure(solver, uniform, rhs, tolerance=1e-8)
+        rows.append((f"{solver} (uniform)", report.iterations, report.seconds, report.residual))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cells-across", type=int, default=20, help="cells across the column width a")
+    parser.add_argument("--width-cells", type=int, default=26, help="cells across the tank (y)")
+    parser.add_argument("--end-T", type=float, default=3.0, help="end time in T = t sqrt(2g/a)")
+    parser.add_argument("--ranks", type=int, default=2, help="MPI ranks of interFoam")
+    args = parser.parse_args(argv)
+    threads = os.environ.get("NUMBA_NUM_THREADS", str(os.cpu_count()))
+    with tempfile.TemporaryDirectory(prefix="fluid_bench_") as tmp:
+        root = Path(tmp)
+        native = run("native", args.cells_across, args.width_cells, args.end_T, 1, root)
+        foam = run("external", args.cells_across, args.width_cells, args.end_T, args.ranks, root)
+    ratio = native["rate"] / foam["rate"]
+    print(f"3-D dam break, {native['cells']} cells, {args.cells_across} cells across a, T <= {args.end_T:g}")
+    print(f"{'solver':<28}{'steps':>8}{'wall s':>10}{'cell-steps/s':>15}{'front err':>11}{'ratio':>8}")
+    print(f"{'native (' + threads + ' threads)':<28}{native['steps']:>8}{native['wall']:>10.1f}"
+          f"{native['rate']:>15.3e}{native['front_error']:>11.3f}{ratio:>8.2f}")
+    print(f"{'interFoam (' + str(args.ranks) + ' ranks)':<28}{foam['steps']:>8}{foam['wall']:>10.1f}"
+          f"{foam['rate']:>15.3e}{foam['front_error']:>11.3f}{1.0:>8.2f}")
+    print(f"front error: mean |Z - Z_MM| / Z_MM over {native['points']} Martin & Moyce points")
+    print()
+    print(f"{'pressure solver':<28}{'iterations':>11}{'seconds':>10}{'residual':>11}")
+    for name, iterations, seconds, residual in pressure_table(args.cells_across, args.width_cells):
+        print(f"{name:<28}{iterations:>11}{seconds:>10.3f}{residual:>11.2e}")
+    print(f"RESULT fluid_native_over_interfoam={ratio:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""Dam break (collapse of a water column of width a and height 2a) against Martin & Moyce (1952)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coupler.native.fluid import FluidModel
+from coupler.native.fluid_boundaries import FluidBoundaries
+from coupler.native.free_surface import initial_water_fraction
+from coupler.native.grid import Grid
+
+# Martin, J. C. & Moyce, W. J. (1952), Phil. Trans. R. Soc. A 244, 312-324, Fig. 3: surge front
+# Z = z/a against T = t sqrt(2 g / a) for the column a = 2.25 in (0.05715 m), as digitised publicly
+# (copied from shared/reference/dam_break_martin_moyce_1952.csv).
+MARTIN_MOYCE_T = np.array([0.832, 1.219, 1.997, 2.547, 3.345])
+MARTIN_MOYCE_Z = np.array([1.217, 1.474, 2.292, 2.995, 4.134])
+
+
+def front_position(model: FluidModel) -> float:
+    """Distance (m) from the back wall to the farthest wet face of the bottom cell row."""
+    row = model.alpha_ccc[:, :, 0].mean(axis=1)
+    wet = np.nonzero(row > 0.5)[0]
+    return float(model.grid.faces(0)[wet[-1] + 1]) if wet.size else 0.0
+
+
+def test_dam_break_front_volume_and_bounds() -> None:
+    a = 0.05715
+    n = 40  # cells across a
+    h = a / n
+    grid = Grid((0.0, 0.0, 0.0), (int(4.25 * n), 1, int(2.25 * n)), (h, h, h), (False, True, False))
+    bounds = FluidBoundaries.uniform("free_slip", y_min="periodic", y_max="periodic", z_max="atmosphere")
+    alpha = initial_water_fraction(grid, None, ((0.0, -1.0, 0.0), (a, 1.0, 2.0 * a)))
+    model = FluidModel(grid, bounds, alpha_ccc=alpha, advection="tvd", cfl=0.5)
+    volume = model.water_volume()
+    g = 9.81
+    scale = np.sqrt(2.0 * g / a)
+    samples = []
+    t_end = 3.0 / scale
+    while model.time < t_end:
+        model.step(min(model.stable_dt(), t_end - model.time))
+        samples.append((model.time * scale, front_position(model) / a))
+        assert model.alpha_ccc.min() >= -1e-6
+        assert model.alpha_ccc.max() <= 1.0 + 1e-6
+    assert abs(model.water_volume() - volume) <= 1e-8 * volume
+    t_sim, z_sim = np.array(samples).T
+    check = MARTIN_MOYCE_T <= 3.0
+    z_at = np.interp(MARTIN_MOYCE_T[check], t_sim, z_sim)
+    error = np.abs(z_at - MARTIN_MOYCE_Z[check]) / MARTIN_MOYCE_Z[check]
+    assert np.all(error < 0.10), dict(zip(MARTIN_MOYCE_T[check], error, strict=True))
