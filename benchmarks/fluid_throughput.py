@@ -42,7 +42,7 @@ MM_Z = np.array([1.217, 1.474, 2.292, 2.995, 4.134, 4.944])
 def case_text(n: int, width_cells: int, end_T: float, backend: str, ranks: int) -> str:
     h = A / n
     lx, ly, lz = round(4.25 * n) * h, width_cells * h, round(2.25 * n) * h
-    t_end = end_T / np.sqrt(2.0 * G / A)
+    t_end = float(end_T / np.sqrt(2.0 * G / A))
     return f"""
 name = "dam_break_benchmark"
 [domain]
@@ -75,8 +75,8 @@ ranks = {ranks}
 def front_error(results: Path) -> tuple[float, int]:
     """Mean relative error of the front Z(T) against Martin & Moyce for 0.8 <= T <= end."""
     with ResultsReader(results) as reader:
-        times = reader.fluid_time()
-        x = reader.fluid_coordinates()[0]
+        times = reader.fluid_time
+        x = reader.fluid_coordinates[0]
         alpha = reader.fluid("alpha_water")
     dx = x[1] - x[0]
     T = times * np.sqrt(2.0 * G / A)
@@ -99,9 +99,15 @@ def run(backend: str, n: int, width: int, end_T: float, ranks: int, root: Path) 
     wall = time.perf_counter() - started
     cells = summary["cells"]
     steps = summary["steps"]
-    solver_wall = summary.get("solver_wall_s", summary.get("wall_time_s", wall))
+    # interFoam: the solver's own wall time; native: the time loop (JIT cache load included)
+    if "cell_steps_per_second" in summary:
+        rate = summary["cell_steps_per_second"]
+        solver_wall = cells * steps / rate
+    else:
+        solver_wall = summary.get("solver_wall_s", wall)
+        rate = cells * steps / solver_wall
     error, points = front_error(out / "results.h5")
-    return {"cells": cells, "steps": steps, "wall": solver_wall, "rate": cells * steps / solver_wall,
+    return {"cells": cells, "steps": steps, "wall": solver_wall, "rate": rate,
             "front_error": error, "points": points}
 
 
