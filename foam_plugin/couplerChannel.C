@@ -21,7 +21,10 @@
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/types.h>
+#include <sys/uio.h>
 #include <sys/un.h>
+#include <climits>
+#include <algorithm>
 #include <unistd.h>
 
 namespace
@@ -311,11 +314,41 @@ void Foam::couplerChannel::send
     }
     else
     {
-        sendAll(header, 24);
-        sendAll(meta.data(), meta.size());
+        // One gathered write: the peer wakes once per message, not per part.
+        std::vector<iovec> iov;
+        iov.push_back({header, 24});
+        iov.push_back({const_cast<char*>(meta.data()), meta.size()});
         for (const auto& p : parts)
         {
-            sendAll(p.first, p.second);
+            iov.push_back({const_cast<char*>(p.first), p.second});
+        }
+        size_t first = 0;
+        while (first < iov.size())
+        {
+            msghdr mh;
+            std::memset(&mh, 0, sizeof(mh));
+            mh.msg_iov = iov.data() + first;
+            mh.msg_iovlen = std::min<size_t>(iov.size() - first, IOV_MAX);
+            ssize_t k = ::sendmsg(fd_, &mh, MSG_NOSIGNAL);
+            if (k < 0)
+            {
+                if (errno == EINTR)
+                {
+                    continue;
+                }
+                fail(std::string("send failed, peer gone: ") + std::strerror(errno));
+            }
+            size_t done = size_t(k);
+            while (first < iov.size() && done >= iov[first].iov_len)
+            {
+                done -= iov[first].iov_len;
+                ++first;
+            }
+            if (first < iov.size() && done > 0)
+            {
+                iov[first].iov_base = static_cast<char*>(iov[first].iov_base) + done;
+                iov[first].iov_len -= done;
+            }
         }
     }
     ++sendSeq_;

@@ -395,13 +395,23 @@ class FoamExchange:
         else:
             assert rank.sock is not None
             try:
-                rank.sock.sendall(header)
-                for part in parts:
-                    rank.sock.sendall(part)
+                self._send_gathered(rank.sock, [memoryview(header), *(memoryview(p).cast("B") for p in parts)])
             except (BrokenPipeError, ConnectionResetError):
                 self._check_process()
                 raise ExternalCodeError("OpenFOAM closed the exchange connection while coupler sent to it") from None
         rank.send_seq += 1
+
+    @staticmethod
+    def _send_gathered(sock: socket.socket, views: list[memoryview]) -> None:
+        """Send all parts with as few system calls as possible (the peer wakes once)."""
+        views = [v for v in views if v.nbytes]
+        while views:
+            sent = sock.sendmsg(views)
+            while views and sent >= views[0].nbytes:
+                sent -= views[0].nbytes
+                views.pop(0)
+            if views and sent:
+                views[0] = views[0][sent:]
 
     # -- protocol ------------------------------------------------------------------------------
 
