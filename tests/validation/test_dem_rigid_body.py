@@ -83,9 +83,9 @@ def _cloud(friction: float, seed: int = 3):
         clumps.append(Clump(c @ axes, r, float(m.sum()), moments))
     n = 24
     grid = np.array([(i, j, k) for i in range(3) for j in range(2) for k in range(4)], float)
-    position = 0.3 + 0.06 * grid + rng.uniform(-0.005, 0.005, (n, 3))
+    position = 0.3 + 0.045 * grid + rng.uniform(-0.005, 0.005, (n, 3))
     centre = position.mean(axis=0)
-    velocity = -0.8 * (position - centre) + rng.normal(0, 0.2, (n, 3))
+    velocity = -6.0 * (position - centre) + rng.normal(0, 0.2, (n, 3))
     omega = rng.normal(0, 5.0, (n, 3))
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
@@ -103,11 +103,13 @@ def test_free_cloud_conserves_momenta(friction):
     l_scale = float(np.sum(np.linalg.norm(np.cross(model.position, model.mass[:, None] * model.velocity), axis=1))
                     + np.sum(np.linalg.norm(model.inertia_principal * model.omega_body, axis=1)))
     dt = model.stable_dt()
+    e0 = model.kinetic_energy()
     contacts = 0
-    for _ in range(40):
+    for _ in range(60):
         model.step(dt, 50)
         contacts += len(model.contacts()[0])
-    assert contacts > 100  # the clumps did collide
+    assert contacts > 20  # the clumps did collide (contacts seen at the 60 samples)
+    assert model.kinetic_energy() < 0.95 * e0  # and dissipated energy (e = 0.6)
     p1 = model.linear_momentum()
     l1 = model.angular_momentum()
     assert np.linalg.norm(p1 - p0) <= 1e-10 * p_scale

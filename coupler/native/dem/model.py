@@ -9,11 +9,13 @@ Order of operations of one step: see :mod:`coupler.native.dem.step_kernels`.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -32,6 +34,12 @@ SORTS = ("counting", "bitonic")
 
 #: Largest DEM step as a fraction of the contact duration (the t_c/20 rule).
 DT_FRACTION_MAX = 0.05
+
+#: Below this many moving spheres a step runs on one thread: the kernels' parallel regions
+#: cost a thread wake-up each (several per step), more than the work of a small scene,
+#: and far more on a loaded machine (measured here: 10 us/step on one thread against
+#: 3 ms/step on two for a single body).
+PARALLEL_MIN_SPHERES = 2000
 
 
 @dataclass(frozen=True)
@@ -111,6 +119,9 @@ class DemModel:
         Largest initial overlap accepted, as a fraction of the smaller radius.
     source : str
         Name used in error messages (the case file).
+    threads : int or None
+        numba threads for the steps (None: one below ``PARALLEL_MIN_SPHERES`` moving spheres,
+        else all).
     """
 
     def __init__(
@@ -133,7 +144,9 @@ class DemModel:
         sort: str = "counting",
         overlap_tolerance: float = 0.01,
         source: str = "<model>",
+        threads: int | None = None,
     ) -> None:
+        self.threads = threads
         if sort not in SORTS:
             raise CouplerError(f"dem sort '{sort}' is not one of {list(SORTS)}")
         self.source = source
@@ -208,12 +221,13 @@ class DemModel:
 
         self._wall_shear = np.zeros((s, len(self.walls.friction), 3))
         self._wall_force = np.zeros((s, len(self.walls.friction), 3))
-        self._rebuild_spheres()
-        self._check_inside()
-        empty = np.zeros(1, dtype=np.int64)
-        self._lists = self._build_lists(empty, np.zeros(0, np.int64), np.zeros((0, 3)))
-        self._reference = self._all_position[:s].copy()
-        self._compute_forces(dt=0.0)
+        with self._thread_count():
+            self._rebuild_spheres()
+            self._check_inside(overlap_tolerance)
+            empty = np.zeros(1, dtype=np.int64)
+            self._lists = self._build_lists(empty, np.zeros(0, np.int64), np.zeros((0, 3)))
+            self._reference = self._all_position[:s].copy()
+            self._compute_forces(dt=0.0)
         self._check_overlaps(overlap_tolerance)
 
     # ------------------------------------------------------------------ construction
@@ -241,6 +255,19 @@ class DemModel:
                    fixed_centres=fixed_c, fixed_radii=fixed_r, source=src, **options)
 
     # ------------------------------------------------------------------ internals
+    @contextlib.contextmanager
+    def _thread_count(self) -> Iterator[None]:
+        """numba threads for this model's kernels (see ``PARALLEL_MIN_SPHERES``), restored after."""
+        previous = numba.get_num_threads()
+        if self.threads is not None:
+            numba.set_num_threads(max(1, min(self.threads, numba.config.NUMBA_NUM_THREADS)))
+        elif self.n_spheres < PARALLEL_MIN_SPHERES:
+            numba.set_num_threads(1)
+        try:
+            yield
+        finally:
+            numba.set_num_threads(previous)
+
     def _rebuild_spheres(self) -> None:
         if self.n_spheres:
             from .clumps_kernels import rebuild_sphere_positions
@@ -267,7 +294,7 @@ class DemModel:
             self.box_length, self.periodic, dt, *self.law.kernel_args(), self.law.friction,
             self._body_force, self._body_torque)
 
-    def _check_inside(self) -> None:
+    def _check_inside(self, tolerance: float) -> None:
         s = self.n_spheres
         if not s:
             return
@@ -285,11 +312,11 @@ class DemModel:
         if len(self.walls.friction):
             depth = r[:, None] - ((c[:, None, :] - self.walls.point[None]) * self.walls.normal[None]).sum(axis=2)
             worst = (depth / r[:, None]).max(axis=1)
-            bad = worst > 0.01
+            bad = worst > tolerance
             if bad.any():
                 ids = sorted(set(body[bad].tolist()))
                 raise CaseError(f"{self.source}: grains: bodies {ids[:20]} start inside a wall "
-                                f"(deepest {worst.max():.3g} of a radius, tolerance 0.01)")
+                                f"(deepest {worst.max():.3g} of a radius, tolerance {tolerance:g})")
 
     def _check_overlaps(self, tolerance: float) -> None:
         row_start, neighbour, _, _, _, in_contact, _, _ = self._lists
@@ -351,6 +378,17 @@ class DemModel:
             return
         self.check_dt(dt, key="dem step")
         before = self._position.copy()
+        with self._thread_count():
+            out = self._advance(dt, n_steps)
+        self._lists = list(out[:8])
+        self.rebuilds += int(out[8])
+        self.time += n_steps * dt
+        self.steps += n_steps
+        if self.periodic.any():
+            jump = self._position - before
+            self._image -= np.round(jump / self.box_length) * self.periodic
+
+    def _advance(self, dt: float, n_steps: int) -> tuple:
         row_start, neighbour, shear, pair_force, pair_arm, in_contact, rev_start, rev_pair = self._lists
         out = step_kernels.advance(
             int(n_steps), float(dt), float(self.time),
@@ -364,13 +402,7 @@ class DemModel:
             self.lower, self.cell_size, self.n_cells, self.box_length, self.periodic, self.skin,
             self.sort == "bitonic", self.walls.exit_axis, self.walls.exit_side, self.walls.exit_coordinate,
             *self.law.kernel_args(), self.law.friction, self._velocity_predicted, self._omega_predicted)
-        self._lists = list(out[:8])
-        self.rebuilds += int(out[8])
-        self.time += n_steps * dt
-        self.steps += n_steps
-        if self.periodic.any():
-            jump = self._position - before
-            self._image -= np.round(jump / self.box_length) * self.periodic
+        return out
 
     # ------------------------------------------------------------------ state (read-only views)
     @staticmethod
