@@ -342,7 +342,9 @@ def vof_fct_update(ap, u, v, w, dt, dx, dy, dz, limiter, periodic, out):
 
     Notes
     -----
-    ``alpha_td = alpha - dt div(F_low)`` with upwind fluxes (bounded for Courant sums <= 1);
+    ``alpha_td = alpha (1 + dt div u) - dt div(F_low)`` with upwind fluxes (bounded for Courant
+    sums <= 1 even where the velocity is not solenoidal, e.g. after the reset in a solid; the
+    dilatation term vanishes with div u and is at the pressure tolerance elsewhere);
     antidiffusive fluxes ``A = F_high - F_low`` are scaled face by face by
     ``C = min(R+_receiver, R-_donor)`` so that every cell stays inside the local extrema of
     ``alpha^n`` and ``alpha_td`` clipped to [0, 1]. Every flux leaves one cell and enters the
@@ -361,7 +363,12 @@ def vof_fct_update(ap, u, v, w, dt, dx, dy, dz, limiter, periodic, out):
     for i in range(nx):
         for j in range(ny):
             for k in range(nz):
-                td[i, j, k] = ap[i + 2, j + 2, k + 2] - dt * (
+                dilatation = (
+                    (u[i + 1, j, k] - u[i, j, k]) / dx
+                    + (v[i, j + 1, k] - v[i, j, k]) / dy
+                    + (w[i, j, k + 1] - w[i, j, k]) / dz
+                )
+                td[i, j, k] = ap[i + 2, j + 2, k + 2] * (1.0 + dt * dilatation) - dt * (
                     (low_x[i + 1, j, k] - low_x[i, j, k]) / dx
                     + (low_y[i, j + 1, k] - low_y[i, j, k]) / dy
                     + (low_z[i, j, k + 1] - low_z[i, j, k]) / dz
@@ -487,7 +494,7 @@ def vof_fct_update_reference(ap, u, v, w, dt, dx, dy, dz, limiter, periodic):
         return total
 
     alpha = ap[2:-2, 2:-2, 2:-2]
-    td = alpha - dt * div(lows)
+    td = alpha * (1.0 + dt * div((u, v, w))) - dt * div(lows)
     hi = np.maximum(alpha, td)
     lo = np.minimum(alpha, td)
     for axis in range(3):
