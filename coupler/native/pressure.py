@@ -290,34 +290,50 @@ def solve_sor(
 @dataclass
 class _Level:
     problem: PoissonProblem
-    factors: tuple[int, int, int]  # coarsening factor to the next level, per axis
+    factors: tuple[int, int, int]  # nominal coarsening factor to the next level, per axis
+    starts: tuple[np.ndarray, np.ndarray, np.ndarray]  # first fine cell of each coarse cell
+    counts: tuple[np.ndarray, np.ndarray, np.ndarray]  # fine cells per coarse cell
 
 
-def _coarsen(problem: PoissonProblem) -> tuple[PoissonProblem, tuple[int, int, int]] | None:
+def _blocks(n: int, factor: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs of cells (the last one alone when n is odd) or single cells for factor 1."""
+    starts = np.arange(0, n, factor)
+    counts = np.diff(np.append(starts, n))
+    return starts, counts
+
+
+def _coarsen(problem: PoissonProblem) -> tuple[PoissonProblem, _Level] | None:
     shape = problem.shape
-    factors = tuple(2 if (n % 2 == 0 and n >= 4) else 1 for n in shape)
+    factors = tuple(2 if n >= 2 else 1 for n in shape)
     if factors == (1, 1, 1):
         return None
-    fx, fy, fz = factors
-    nxc, nyc, nzc = shape[0] // fx, shape[1] // fy, shape[2] // fz
-    cx = problem.cx[::fx].reshape(nxc + 1, nyc, fy, nzc, fz).sum(axis=(2, 4)) / (fx * fx * fy * fz)
-    cy = problem.cy[:, ::fy].reshape(nxc, fx, nyc + 1, nzc, fz).sum(axis=(1, 4)) / (fy * fy * fx * fz)
-    cz = problem.cz[:, :, ::fz].reshape(nxc, fx, nyc, fy, nzc + 1).sum(axis=(1, 3)) / (fz * fz * fx * fy)
-    coarse = PoissonProblem(
-        np.ascontiguousarray(cx),
-        np.ascontiguousarray(cy),
-        np.ascontiguousarray(cz),
-        problem.periodic,
-        problem.dirichlet,
-        problem.uniform,
-    )
-    return coarse, factors
+    blocks = [_blocks(n, f) for n, f in zip(shape, factors, strict=True)]
+    starts = tuple(b[0] for b in blocks)
+    counts = tuple(b[1] for b in blocks)
+    coeffs = []
+    for axis, coeff in enumerate((problem.cx, problem.cy, problem.cz)):
+        # coarse faces sit on the fine faces that bound the blocks
+        faces = np.append(starts[axis], shape[axis])
+        c = np.take(coeff, faces, axis=axis)
+        for other in range(3):
+            if other != axis:
+                c = np.add.reduceat(c, starts[other], axis=other)
+        transverse = np.prod([factors[o] for o in range(3) if o != axis])
+        coeffs.append(np.ascontiguousarray(c / (factors[axis] ** 2 * transverse)))
+    coarse = PoissonProblem(*coeffs, problem.periodic, problem.dirichlet, problem.uniform)
+    return coarse, _Level(problem, factors, starts, counts)
 
 
 class _Multigrid:
-    """Geometric multigrid hierarchy used as a symmetric preconditioner of CG."""
+    """Geometric multigrid hierarchy used as a symmetric preconditioner of CG.
 
-    def __init__(self, problem: PoissonProblem, smoothing: int = 2, coarsest_cells: int = 256) -> None:
+    Cells are aggregated in pairs per axis (a lone last cell where the count is odd);
+    restriction is the block sum over the nominal block volume and prolongation the injection,
+    so restriction is a constant times the transpose of prolongation and the V-cycle with
+    reversed post-smoothing is symmetric, as CG needs.
+    """
+
+    def __init__(self, problem: PoissonProblem, smoothing: int = 2, coarsest_cells: int = 64) -> None:
         self.levels: list[_Level] = []
         self.smoothing = smoothing
         current = problem
@@ -325,10 +341,10 @@ class _Multigrid:
             cells = current.shape[0] * current.shape[1] * current.shape[2]
             step = _coarsen(current) if cells > coarsest_cells else None
             if step is None:
-                self.levels.append(_Level(current, (1, 1, 1)))
+                self.levels.append(_Level(current, (1, 1, 1), (), ()))
                 break
-            coarse, factors = step
-            self.levels.append(_Level(current, factors))
+            coarse, level = step
+            self.levels.append(level)
             current = coarse
         bottom = self.levels[-1].problem
         matrix = -assemble_sparse(bottom).tocsc()
@@ -346,7 +362,7 @@ class _Multigrid:
                 pk.sor_colour_sweep(phi, b, *args, 1.0, colour)
 
     def vcycle(self, level: int, b: FloatArray) -> FloatArray:
-        """Approximate ``(-L)^{-1} r`` with ``b = -r`` handled by the caller: solves L e = b."""
+        """Approximate solution of ``L e = b`` by one V-cycle from ``level``."""
         entry = self.levels[level]
         problem = entry.problem
         if level == len(self.levels) - 1:
@@ -355,11 +371,14 @@ class _Multigrid:
         self._smooth(problem, e, b, (0, 1))
         r = np.empty_like(b)
         pk.residual(e, b, problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet, r)
-        fx, fy, fz = entry.factors
-        nx, ny, nz = b.shape
-        rc = r.reshape(nx // fx, fx, ny // fy, fy, nz // fz, fz).mean(axis=(1, 3, 5))
+        rc = r
+        for axis in range(3):
+            rc = np.add.reduceat(rc, entry.starts[axis], axis=axis)
+        rc /= entry.factors[0] * entry.factors[1] * entry.factors[2]
         ec = self.vcycle(level + 1, np.ascontiguousarray(rc))
-        e.reshape(nx // fx, fx, ny // fy, fy, nz // fz, fz)[...] += ec[:, None, :, None, :, None]
+        for axis in range(3):
+            ec = np.repeat(ec, entry.counts[axis], axis=axis)
+        e += ec
         self._smooth(problem, e, b, (1, 0))
         return e
 
