@@ -25,12 +25,14 @@ from coupler.runner import run_case
 
 pytestmark = pytest.mark.liggghts
 
-#: Small version of cases/bed_pour.toml for the tests (80 grains of the two smallest classes).
+#: Small version of cases/bed_pour.toml for the tests (80 grains of the two smallest classes,
+#: softer contacts).
 SMALL_POUR = [
     "grains.count=80",
     "domain.upper=[0.3, 0.3, 0.8]",
     "grains.region.upper=[0.3, 0.3, 0.8]",
     'grains.classes=[{name = "D40", diameter = 0.04}, {name = "D50", diameter = 0.05}]',
+    "contact.normal_stiffness=1e5",  # t_c = 2.2 ms: 10^4 steps, affordable on both paths
     "time.end=1.1",
     "output.interval=0.05",
     "output.vtk=false",
@@ -109,10 +111,12 @@ def test_collision_pair_same_on_both_paths(tmp_path):
     _require_native()
     results = {}
     for backend in ("external", "native"):
-        # the same explicit step on both paths, fine enough (t_c/460) that the phase of the
-        # first overlap against the step cannot move e by more than a few 0.1%
+        # the same explicit step on both paths (t_c/92); the contact is over by 0.027 s.
+        # Measured with DemModel: e = 0.4979 native, 0.4944 LIGGGHTS (0.7% apart); at
+        # t_c/37 the two integrators' phase of the first overlap differs more (1.5%).
         case = load_case(CASES / "collision_pair.toml", overrides=[
-            f"coupling.backend={backend}", "time.dem_dt=2e-6", "output.interval=0.001", "output.vtk=false"])
+            f"coupling.backend={backend}", "time.dem_dt=1e-5", "time.end=0.03", "output.interval=0.001",
+            "output.vtk=false"])
         run_case(case, tmp_path / backend)
         results[backend] = _velocities(tmp_path / backend)[1]
     e_l, e_n = (_restitution(results[b]) for b in ("external", "native"))
@@ -181,18 +185,45 @@ def test_settled_pour_contacts_balance_the_body_forces(small_pour):
           f"[{normal.min():.3e}, {normal.max():.3f}] N, largest |F_t| / (mu F_n) "
           f"{np.max(tangential / np.maximum(mu * normal, 1e-300), initial=0.0, where=normal > 1e-3 * weight):.3f}")
     assert inner.sum() >= 10
-    assert normal.min() > -1e-6 * weight
-    assert np.all(tangential <= mu * np.maximum(normal, 0.0) * (1.0 + 1e-6) + 1e-6 * weight)
+    # the listed forces are re-evaluated at the frame's velocities (speeds below 1e-4 m/s
+    # here): their dashpot part may differ from the step's by c v, about 1e-5 of a weight
+    assert normal.min() > -1e-5 * weight
+    assert np.all(tangential <= mu * np.maximum(normal, 0.0) * (1.0 + 1e-6) + 1e-5 * weight)
 
 
+def _pour_heights(tmp_path, extra):
+    heights = {}
+    for backend in ("external", "native"):
+        case = load_case(CASES / "bed_pour.toml", overrides=[f"coupling.backend={backend}", *SMALL_POUR, *extra])
+        run_case(case, tmp_path / backend)
+        _, _, p = _velocities(tmp_path / backend)
+        assert p.shape[1] == case.grains.count
+        heights[backend] = settled_height(p[-1])
+    return heights["external"], heights["native"]
+
+
+def test_small_frictionless_pour_same_on_both_paths(tmp_path):
+    """Without friction the two contact laws are the same law: the settled heights agree
+    (measured 0.0568 / 0.0569 m for seed 7, 0.0613 / 0.0603 m for seed 8)."""
+    require_liggghts()
+    _require_native()
+    h_l, h_n = _pour_heights(tmp_path, ["contact.friction=0.0"])
+    print(f"frictionless small pour: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
+    assert abs(h_l / h_n - 1.0) < 0.05
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known: LIGGGHTS 3.8 'tangential history' compares only the spring force with mu |Fn| and adds "
+    "the dashpot uncapped while sticking; the native law (thesis A.3.104-A.3.115) caps spring + dashpot. "
+    "Measured on this machine: settled height 0.0828 m (LIGGGHTS) against 0.0742 m (native), 11.7% apart; "
+    "over seeds 7-11 LIGGGHTS is 5% higher on average",
+)
 def test_small_bed_pour_same_on_both_paths(small_pour, tmp_path):
     _require_native()
-    case, summary, (_, _, p_l), _, _ = small_pour
-    native = load_case(CASES / "bed_pour.toml", overrides=["coupling.backend=native", *SMALL_POUR])
-    run_case(native, tmp_path / "native")
-    _, _, p_n = _velocities(tmp_path / "native")
-    assert p_n.shape[1] == p_l.shape[1] == case.grains.count
-    h_l, h_n = settled_height(p_l[-1]), settled_height(p_n[-1])
+    case, _, (_, _, p_l), _, _ = small_pour
+    h_l = settled_height(p_l[-1])
+    _, h_n = _pour_heights(tmp_path, [])
     print(f"small pour: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
     assert abs(h_l / h_n - 1.0) < 0.05
     assert math.isfinite(h_l)
