@@ -4,11 +4,13 @@ interFoam (free surface at 70 % of a closed box, a solid block moving at 0.05 m/
 the coupler plugin) at about 20k, 100k and 400k cells, with coupler's Python end answering
 every step over each transport. Per step, OpenFOAM measures the wall time of the exchange
 (force density in the solid cells, send p U rho f, wait for and apply alpha.solid and Us) and
-of the solver step between two exchanges; the table gives their medians and ratio.
+of the solver step between two exchanges; the table gives their medians and ratio, and the
+part of the exchange OpenFOAM spent waiting for the Python end's reply (its work, the transfer
+back and the two process wake-ups, which dominate on a loaded machine).
 
 Usage::
 
-    python benchmarks/foam_exchange.py [--steps 10] [--sizes 27,47,74] [--transports unix,tcp,file]
+    python benchmarks/foam_exchange.py [--steps 20] [--sizes 27,47,74] [--transports unix,tcp,file]
 
 Last line: ``RESULT foam_exchange_fraction=<largest exchange / step ratio>`` (goal <= 0.05).
 """
@@ -31,8 +33,8 @@ from coupler.foam.setup import ensure_plugin  # noqa: E402
 from tests.integration.foam_box_case import foam_env, write_box_case  # noqa: E402
 
 
-def run_one(n: int, transport: str, steps: int, plugin: Path, work: Path) -> tuple[int, float, float]:
-    """One coupled interFoam run of ``steps`` steps on n^3 cells; returns (cells, exchange s, step s)."""
+def run_one(n: int, transport: str, steps: int, plugin: Path, work: Path) -> tuple[int, float, float, float]:
+    """One coupled interFoam run of ``steps`` steps on n^3 cells: (cells, exchange s, wait s, step s)."""
     length = (0.1, 0.1, 0.1)
     with FoamExchange(transport, work / f"run_{n}_{transport}", timeout=300.0) as ex:
         case = write_box_case(work / f"case_{n}_{transport}", (n, n, n), length, plugin, steps=steps, dt=5e-4,
@@ -49,38 +51,42 @@ def run_one(n: int, transport: str, steps: int, plugin: Path, work: Path) -> tup
             us = np.zeros((geo.n_cells, 3))
             us[alpha > 0] = (0.05, 0.0, 0.0)
             ex.send_solid(alpha, us)
-            exchange, step = [], []
+            exchange, wait, step = [], [], []
             while (state := ex.receive()) is not None:
                 ex.send_solid(alpha, us)
                 if state.time_index > 1:  # the first step includes the solver's set-up
                     exchange.append(state.exchange_seconds)
+                    wait.append(state.wait_seconds)
                     step.append(state.step_seconds)
             proc.wait(timeout=300)
         finally:
             if proc.poll() is None:
                 proc.kill()
-    return geo.n_cells, float(np.median(exchange)), float(np.median(step))
+    return geo.n_cells, float(np.median(exchange)), float(np.median(wait)), float(np.median(step))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--steps", type=int, default=20, help="steps per run (at most 8 above 200k cells)")
     parser.add_argument("--sizes", default="27,47,74", help="cells per edge of the cubic box")
     parser.add_argument("--transports", default=",".join(TRANSPORTS))
     args = parser.parse_args()
     plugin = ensure_plugin()
     sizes = [int(s) for s in args.sizes.split(",")]
     transports = args.transports.split(",")
-    print(f"interFoam + coupler plugin, {args.steps} steps per run (first excluded), medians per step")
-    print(f"{'cells':>8} {'transport':>9} {'solver step ms':>15} {'exchange ms':>12} {'exchange/step':>14}")
+    print(f"interFoam + coupler plugin, {args.steps} steps per run (8 above 200k cells; first excluded), "
+          "medians per step")
+    print(f"{'cells':>8} {'transport':>9} {'solver step ms':>15} {'exchange ms':>12} {'of it waiting':>14} "
+          f"{'exchange/step':>14}")
     fractions = []
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="coupler_bench_") as tmp:
         for n in sizes:
             for transport in transports:
-                cells, exchange, step = run_one(n, transport, args.steps, plugin, Path(tmp))
+                steps = args.steps if n**3 < 200_000 else min(args.steps, 8)
+                cells, exchange, wait, step = run_one(n, transport, steps, plugin, Path(tmp))
                 fractions.append(exchange / step)
-                print(f"{cells:>8} {transport:>9} {1e3 * step:>15.1f} {1e3 * exchange:>12.2f} "
+                print(f"{cells:>8} {transport:>9} {1e3 * step:>15.1f} {1e3 * exchange:>12.2f} {1e3 * wait:>14.2f} "
                       f"{exchange / step:>14.4f}", flush=True)
     print(f"(wall {time.perf_counter() - start:.0f} s)")
     print(f"RESULT foam_exchange_fraction={max(fractions):.4f}")

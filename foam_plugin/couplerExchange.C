@@ -303,7 +303,8 @@ Foam::functionObjects::couplerExchange::couplerExchange
     nuFluid_(1.004e-6),
     stopped_(false),
     ended_(false),
-    exchangeSeconds_(0)
+    exchangeSeconds_(0),
+    waitSeconds_(0)
 {
     read(dict);
 
@@ -457,17 +458,22 @@ bool Foam::functionObjects::couplerExchange::execute()
             parts.push_back(bytesOf(mesh_.lookupObject<volVectorField>(name).primitiveField()));
         }
     }
+    const double computeSeconds = since(t0);
     std::ostringstream meta;
     meta.precision(17);
     meta << "time " << mesh_.time().value()
+         << " computeSeconds " << computeSeconds
          << " deltaT " << mesh_.time().deltaTValue()
          << " timeIndex " << mesh_.time().timeIndex()
          << " stepSeconds " << stepSeconds
-         << " exchangeSeconds " << exchangeSeconds_;
+         << " exchangeSeconds " << exchangeSeconds_
+         << " waitSeconds " << waitSeconds_;
     channel_->send(couplerChannel::STATE, meta.str(), parts);
+    const auto tSent = std::chrono::steady_clock::now();
     receiveSolid();
     lastReturn_ = std::chrono::steady_clock::now();
     exchangeSeconds_ = since(t0);
+    waitSeconds_ = std::chrono::duration<double>(lastReturn_ - tSent).count();
     return true;
 }
 

@@ -72,6 +72,8 @@ class couplerExchange
     bool stopped_;
     bool ended_;
     double exchangeSeconds_;
+    //- Part of exchangeSeconds_ spent waiting for the reply (incl. the peer's work)
+    double waitSeconds_;
     std::chrono::steady_clock::time_point lastReturn_;
 
     tmp<volScalarField> fluidDensity() const;

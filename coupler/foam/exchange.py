@@ -122,6 +122,8 @@ class FoamState:
         Wall time of the solver step (slowest rank) [s].
     exchange_seconds : float
         Wall time OpenFOAM spent in the previous exchange (slowest rank) [s].
+    wait_seconds : float
+        Part of it spent waiting for this end's reply (its work and the wake-ups) [s].
     """
 
     time: float
@@ -130,6 +132,7 @@ class FoamState:
     fields: dict[str, npt.NDArray[np.float64]]
     step_seconds: float
     exchange_seconds: float
+    wait_seconds: float = 0.0
 
 
 @dataclass
@@ -537,7 +540,7 @@ class FoamExchange:
                                                                            (geo.n_cells, w))
                   for name, w in geo.field_widths.items()}
         meta0: dict[str, str] = {}
-        step = exchange = 0.0
+        step = exchange = wait = 0.0
         ended = 0
         for rank in self._ranks:
             mtype, meta, data = self._receive_message(rank, "the state after a time step")
@@ -549,6 +552,7 @@ class FoamExchange:
             meta0 = meta0 or meta
             step = max(step, float(meta.get("stepSeconds", 0.0)))
             exchange = max(exchange, float(meta.get("exchangeSeconds", 0.0)))
+            wait = max(wait, float(meta.get("waitSeconds", 0.0)))
             raw = np.frombuffer(data, dtype=np.uint8)
             offset = 0
             for name, w in geo.field_widths.items():
@@ -576,7 +580,7 @@ class FoamExchange:
             return None
         return FoamState(time=float(meta0["time"]), delta_t=float(meta0["deltaT"]),
                          time_index=int(meta0["timeIndex"]), fields=fields, step_seconds=step,
-                         exchange_seconds=exchange)
+                         exchange_seconds=exchange, wait_seconds=wait)
 
     def _require_geometry(self) -> FoamGeometry:
         if self._geometry is None:
