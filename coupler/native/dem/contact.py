@@ -55,6 +55,10 @@ class ContactLaw:
         Normal coefficient of restitution e.
     friction, wall_friction : float
         Coulomb coefficients between grains and against walls.
+    rolling_friction : float
+        Rolling resistance coefficient mu_r (constant directional torque ``mu_r F_n R*``);
+        0 is the thesis model. Not a case key yet: ``case.contact.rolling_friction`` is
+        used when the case model has it.
     """
 
     model: str = "hooke"
@@ -65,6 +69,7 @@ class ContactLaw:
     restitution: float = 0.5
     friction: float = 0.5
     wall_friction: float = 0.5
+    rolling_friction: float = 0.0
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -75,16 +80,18 @@ class ContactLaw:
                 raise CaseError(f"contact.{name}: stiffness must be > 0 (got {value})")
         if not 0.0 < self.restitution <= 1.0:
             raise CaseError(f"contact.restitution: must be in (0, 1] (got {self.restitution})")
-        if self.friction < 0.0 or self.wall_friction < 0.0:
-            raise CaseError("contact.friction: must be >= 0")
+        if self.friction < 0.0 or self.wall_friction < 0.0 or self.rolling_friction < 0.0:
+            raise CaseError("contact.friction: friction coefficients must be >= 0")
 
     @classmethod
-    def from_case(cls, contact) -> ContactLaw:  # noqa: ANN001 - coupler.case.Contact
-        """From a case's ``[contact]`` table."""
+    def from_case(cls, contact, rolling_friction: float | None = None) -> ContactLaw:  # noqa: ANN001
+        """From a case's ``[contact]`` table (``rolling_friction`` overrides the case's, if any)."""
+        if rolling_friction is None:
+            rolling_friction = float(getattr(contact, "rolling_friction", 0.0) or 0.0)
         return cls(model=contact.model, kn=contact.normal_stiffness, kt=contact.kt,
                    youngs_modulus=contact.youngs_modulus, poisson_ratio=contact.poisson_ratio,
                    restitution=contact.restitution, friction=contact.friction,
-                   wall_friction=contact.mu_wall)
+                   wall_friction=contact.mu_wall, rolling_friction=rolling_friction)
 
     @property
     def code(self) -> int:

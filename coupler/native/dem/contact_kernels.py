@@ -51,6 +51,7 @@ __all__ = [
     "contact_force",
     "sphere_pair_forces",
     "gather_body_forces",
+    "rolling_torque",
 ]
 
 
@@ -160,6 +161,29 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
 
 
 @njit(cache=True)
+def rolling_torque(nx, ny, nz, f_normal, wx, wy, wz, r_eff, inertia_eff, dt, mu_roll):  # pragma: no cover
+    """Constant-directional-torque rolling resistance on i (N m): ``-mu_r F_n R* w_t / |w_t|``.
+
+    ``w`` is the angular velocity of i relative to j (rad/s), ``w_t`` its part normal to
+    ``n``. The magnitude is capped at ``inertia_eff |w_t| / dt`` so that one step can stop
+    the relative rolling but never reverse it (no chattering at rest). Not part of the
+    thesis model (``mu_roll = 0`` turns it off); without it a clump sphere wedged between
+    two contacts can spin for ever about the axis through them, since no contact slips.
+    """
+    if mu_roll <= 0.0 or f_normal <= 0.0:
+        return 0.0, 0.0, 0.0
+    wn = wx * nx + wy * ny + wz * nz
+    tx = wx - wn * nx
+    ty = wy - wn * ny
+    tz = wz - wn * nz
+    w_t = np.sqrt(tx * tx + ty * ty + tz * tz)
+    if w_t == 0.0:
+        return 0.0, 0.0, 0.0
+    mag = min(mu_roll * f_normal * r_eff, inertia_eff * w_t / dt) if dt > 0.0 else mu_roll * f_normal * r_eff
+    return -mag * tx / w_t, -mag * ty / w_t, -mag * tz / w_t
+
+
+@njit(cache=True)
 def _min_image(d, length, periodic):  # pragma: no cover - numba
     if periodic:
         return d - length * np.floor(d / length + 0.5)
@@ -171,7 +195,7 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
                        position, velocity, omega, mass, active,
                        row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
                        box_length, periodic, dt,
-                       model, kn, kt, damping, e_star, g_star, mu):
+                       model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll):
     """Forces of all listed sphere pairs (moving-moving and moving-fixed).
 
     Parameters
@@ -195,9 +219,9 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
         Tangential history per pair, updated.
     pair_force : (K, 3) float64, N
         Output: force on i.
-    pair_torque_arm : (K, 5) float64
-        Output: ``n x F`` (3 components, N) and the lever arms ``a_i, a_j`` (m) from the sphere
-        centres to the contact point.
+    pair_torque_arm : (K, 8) float64
+        Output: ``n x F`` (3 components, N), the lever arms ``a_i, a_j`` (m) from the sphere
+        centres to the contact point, and the rolling-resistance couple on i (3, N m).
     in_contact : (K,) bool
         Output.
     box_length : (3,) float64, m
@@ -206,6 +230,10 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
     dt : float, s
     model, kn, kt, damping, e_star, g_star, mu
         Contact law, see :func:`contact_force`.
+    inertia : (N, 3) float64, kg m^2
+        Principal moments (for the rolling-resistance cap).
+    mu_roll : float
+        Rolling friction coefficient (0: off, the thesis model), see :func:`rolling_torque`.
     """
     for i in prange(n_moving):
         bi = sphere_body[i]
@@ -247,8 +275,16 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
                 uy -= velocity[bj, 1] + omega[bj, 2] * axj - omega[bj, 0] * azj
                 uz -= velocity[bj, 2] + omega[bj, 0] * ayj - omega[bj, 1] * axj
                 m_eff = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+                wrx = omega[bi, 0] - omega[bj, 0]
+                wry = omega[bi, 1] - omega[bj, 1]
+                wrz = omega[bi, 2] - omega[bj, 2]
+                i_eff = 0.5 * min(inertia[bi].min(), inertia[bj].min())
             else:
                 m_eff = mass[bi]
+                wrx = omega[bi, 0]
+                wry = omega[bi, 1]
+                wrz = omega[bi, 2]
+                i_eff = inertia[bi].min()
             r_eff = ri * rj / rsum
             fx, fy, fz = contact_force(nx, ny, nz, delta, ux, uy, uz, shear[k], m_eff, r_eff, dt,
                                        model, kn, kt, damping, e_star, g_star, mu)
@@ -260,6 +296,11 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
             pair_torque_arm[k, 2] = nx * fy - ny * fx
             pair_torque_arm[k, 3] = ai
             pair_torque_arm[k, 4] = aj
+            rx, ry, rz = rolling_torque(nx, ny, nz, -(fx * nx + fy * ny + fz * nz), wrx, wry, wrz, r_eff, i_eff,
+                                        dt, mu_roll)
+            pair_torque_arm[k, 5] = rx
+            pair_torque_arm[k, 6] = ry
+            pair_torque_arm[k, 7] = rz
             in_contact[k] = True
 
 
@@ -269,7 +310,7 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                        row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
                        wall_point, wall_normal, wall_mu, wall_shear, wall_force, dt,
                        model, kn, kt, damping, e_star, g_star,
-                       body_force, body_torque):
+                       body_force, body_torque, inertia, mu_roll):
     """Sum pair forces per body and add the sphere-wall contacts (one thread per body).
 
     Parameters
@@ -288,6 +329,8 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
         Output: force of each wall on each sphere.
     body_force, body_torque : (N, 3) float64
         Output: contact force (N) and torque about the centre of mass (N m), world frame.
+    inertia, mu_roll
+        Principal moments (kg m^2) and rolling friction, see :func:`sphere_pair_forces`.
 
     Notes
     -----
@@ -316,9 +359,9 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                         fy += pair_force[k, 1]
                         fz += pair_force[k, 2]
                         a = pair_torque_arm[k, 3]
-                        tx += a * pair_torque_arm[k, 0]
-                        ty += a * pair_torque_arm[k, 1]
-                        tz += a * pair_torque_arm[k, 2]
+                        tx += a * pair_torque_arm[k, 0] + pair_torque_arm[k, 5]
+                        ty += a * pair_torque_arm[k, 1] + pair_torque_arm[k, 6]
+                        tz += a * pair_torque_arm[k, 2] + pair_torque_arm[k, 7]
                 for m in range(reverse_start[s], reverse_start[s + 1]):
                     k = reverse_pair[m]
                     if in_contact[k]:
@@ -326,9 +369,9 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                         fy -= pair_force[k, 1]
                         fz -= pair_force[k, 2]
                         a = pair_torque_arm[k, 4]
-                        tx += a * pair_torque_arm[k, 0]
-                        ty += a * pair_torque_arm[k, 1]
-                        tz += a * pair_torque_arm[k, 2]
+                        tx += a * pair_torque_arm[k, 0] - pair_torque_arm[k, 5]
+                        ty += a * pair_torque_arm[k, 1] - pair_torque_arm[k, 6]
+                        tz += a * pair_torque_arm[k, 2] - pair_torque_arm[k, 7]
                 rs = sphere_radius[s]
                 for w in range(n_walls):
                     nwx = wall_normal[w, 0]
@@ -362,9 +405,11 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                     fx += wx
                     fy += wy
                     fz += wz
-                    tx += a * (ny * wz - nz * wy)
-                    ty += a * (nz * wx - nx * wz)
-                    tz += a * (nx * wy - ny * wx)
+                    rx, ry, rz = rolling_torque(nx, ny, nz, -(wx * nx + wy * ny + wz * nz), omega[b, 0], omega[b, 1],
+                                                omega[b, 2], rs, inertia[b].min(), dt, mu_roll)
+                    tx += a * (ny * wz - nz * wy) + rx
+                    ty += a * (nz * wx - nx * wz) + ry
+                    tz += a * (nx * wy - ny * wx) + rz
                 rx = sphere_position[s, 0] - position[b, 0]
                 ry = sphere_position[s, 1] - position[b, 1]
                 rz = sphere_position[s, 2] - position[b, 2]

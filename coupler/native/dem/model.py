@@ -232,9 +232,10 @@ class DemModel:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_case(cls, case: Any, **options: Any) -> DemModel:
+    def from_case(cls, case: Any, rolling_friction: float | None = None, **options: Any) -> DemModel:
         """The DEM of a case: bodies from :func:`coupler.placement.initial_bodies`, walls from
         ``case.boundaries`` and ``case.bed``, fixed spheres from :func:`coupler.placement.fixed_bed_spheres`.
+        ``rolling_friction`` (None: the case's, else 0) and ``options`` go to the constructor's law and keywords.
 
         Raises
         ------
@@ -250,7 +251,8 @@ class DemModel:
         clumps = [Clump.from_grain(g) for g in bodies.templates]
         fixed_c, fixed_r = fixed_bed_spheres(case)
         return cls(clumps, bodies.class_index, bodies.position, bodies.quaternion, bodies.velocity, bodies.omega,
-                   ContactLaw.from_case(case.contact), walls=walls_from_case(case), gravity=case.domain.gravity,
+                   ContactLaw.from_case(case.contact, rolling_friction), walls=walls_from_case(case),
+                   gravity=case.domain.gravity,
                    domain_lower=case.domain.lower, domain_upper=case.domain.upper,
                    fixed_centres=fixed_c, fixed_radii=fixed_r, source=src, **options)
 
@@ -281,7 +283,7 @@ class DemModel:
             self.lower, self.cell_size, self.n_cells, self.box_length, self.periodic, self.skin,
             self.sort == "bitonic", old_start, old_neighbour, old_shear)
         k = len(neighbour)
-        return [row_start, neighbour, shear, np.zeros((k, 3)), np.zeros((k, 5)), np.zeros(k, dtype=np.bool_),
+        return [row_start, neighbour, shear, np.zeros((k, 3)), np.zeros((k, 8)), np.zeros(k, dtype=np.bool_),
                 rev_start, rev_pair]
 
     def _compute_forces(self, dt: float) -> None:
@@ -292,7 +294,7 @@ class DemModel:
             row_start, neighbour, shear, pair_force, pair_arm, in_contact, rev_start, rev_pair,
             self.walls.point, self.walls.normal, self.walls.friction, self._wall_shear, self._wall_force,
             self.box_length, self.periodic, dt, *self.law.kernel_args(), self.law.friction,
-            self._body_force, self._body_torque)
+            self._body_force, self._body_torque, self._inertia, self.law.rolling_friction)
 
     def _check_inside(self, tolerance: float) -> None:
         s = self.n_spheres
@@ -401,7 +403,8 @@ class DemModel:
             self.walls.point, self.walls.normal, self.walls.friction, self._wall_shear, self._wall_force,
             self.lower, self.cell_size, self.n_cells, self.box_length, self.periodic, self.skin,
             self.sort == "bitonic", self.walls.exit_axis, self.walls.exit_side, self.walls.exit_coordinate,
-            *self.law.kernel_args(), self.law.friction, self._velocity_predicted, self._omega_predicted)
+            *self.law.kernel_args(), self.law.friction, self._velocity_predicted, self._omega_predicted,
+            self.law.rolling_friction)
         return out
 
     # ------------------------------------------------------------------ state (read-only views)
