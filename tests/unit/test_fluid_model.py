@@ -1,0 +1,82 @@
+"""FluidModel: state round trip, time-step limits, solid reset, projection, input refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coupler.errors import CaseError
+from coupler.native.fluid import FluidModel, Phase
+from coupler.native.fluid_boundaries import FluidBoundaries
+from coupler.native.free_surface import initial_water_fraction
+from coupler.native.grid import Grid
+
+
+def _pool() -> FluidModel:
+    grid = Grid((0.0, 0.0, 0.0), (8, 4, 10), (0.01, 0.01, 0.01))
+    bounds = FluidBoundaries.uniform("no_slip", z_max="atmosphere")
+    alpha = initial_water_fraction(grid, None, ((0.0, 0.0, 0.0), (0.04, 0.04, 0.08)))
+    return FluidModel(grid, bounds, alpha_ccc=alpha)
+
+
+def test_state_round_trip_reproduces_the_next_step_bit_for_bit() -> None:
+    model = _pool()
+    model.step(1e-3)
+    state = model.get_state()
+    model.step(1e-3)
+    first = (model.u_fcc.copy(), model.p_ccc.copy(), model.alpha_ccc.copy())
+    model.set_state(state)
+    model.step(1e-3)
+    assert np.array_equal(model.u_fcc, first[0])
+    assert np.array_equal(model.p_ccc, first[1])
+    assert np.array_equal(model.alpha_ccc, first[2])
+
+
+def test_projection_leaves_a_divergence_free_velocity() -> None:
+    model = _pool()
+    for _ in range(5):
+        model.step(model.stable_dt())
+    div = model.divergence_ccc()
+    scale = model.max_speed() / 0.01
+    assert np.max(np.abs(div)) <= 1e-6 * scale
+    assert all(r.residual <= 1e-8 for r in model.pressure_reports)
+
+
+def test_stable_dt_follows_the_advective_and_viscous_limits() -> None:
+    grid = Grid((0.0, 0.0, 0.0), (8, 8, 8), (0.01, 0.02, 0.04), (True, True, True))
+    model = FluidModel(grid, FluidBoundaries.uniform("periodic"), water=Phase(1000.0, 1e-6),
+                       gravity=(0.0, 0.0, 0.0), cfl=0.5)
+    model.u_fcc[...] = 2.0
+    model.w_ccf[...] = 1.0
+    assert model.stable_dt() == pytest.approx(0.5 / (2.0 / 0.01 + 1.0 / 0.04), rel=1e-12)
+    slow = FluidModel(grid, FluidBoundaries.uniform("periodic"), water=Phase(1000.0, 1.0),
+                      gravity=(0.0, 0.0, 0.0), cfl=0.5)
+    viscous = 1.0 / (2.0 * 1.0 * (1 / 0.01**2 + 1 / 0.02**2 + 1 / 0.04**2))
+    assert slow.stable_dt() == pytest.approx(0.5 * viscous, rel=1e-12)
+
+
+def test_fixed_solid_brings_the_fluid_inside_it_to_rest() -> None:
+    model = _pool()
+    solid = np.zeros(model.grid.shape)
+    solid[:, :, :3] = 1.0
+    model.set_solid(solid, 2650.0, at_rest=True)
+    for _ in range(3):
+        model.step(model.stable_dt())
+    assert np.max(np.abs(model.w_ccf[:, :, 1:3])) == 0.0
+    assert np.max(np.abs(model.u_fcc[:, :, :3])) == 0.0
+    assert model.rho_ccc[0, 0, 0] == pytest.approx(2650.0, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"advection": "quick"}, "fluid.advection: 'quick' is not one of central, tvd"),
+        ({"pressure_solver": "cg"}, "fluid.pressure_solver: 'cg' is not one of auto, sor, multigrid, fft"),
+        ({"pressure_solver": "fft"}, "'fft' needs a uniform density"),
+    ],
+)
+def test_unknown_or_invalid_choices_are_refused(kwargs: dict, message: str) -> None:
+    grid = Grid((0.0, 0.0, 0.0), (4, 4, 4), (0.01, 0.01, 0.01))
+    alpha = np.ones(grid.shape) * 0.5
+    with pytest.raises(CaseError, match=message):
+        FluidModel(grid, FluidBoundaries.uniform("no_slip", z_max="atmosphere"), alpha_ccc=alpha, **kwargs)
