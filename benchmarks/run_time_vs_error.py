@@ -1,0 +1,194 @@
+"""Run time against error of the native resolved coupling, and its stability map.
+
+1. Settling sphere (Re < 0.1) in a triply periodic box of side 2 D at D/dx = 6, 8, 12, 16, 24:
+   terminal velocity against Stokes' law with the periodic-array correction of Hasimoto (1959)
+   as extended by Sangani & Acrivos (1982), and the wall time of each run.
+2. Stability map of a small closed-box scene (grains falling onto the floor through water):
+   time step (CFL 0.1-1.0) x density ratio (1.2-5), then contact stiffness. Each run is
+   ``bounded`` (finished, speeds below the free-fall bound), ``refused`` (with the number that
+   exceeded the limit) or ``failed`` (blow-up, NaN, or speeds beyond the bound). Refused runs are
+   also run past the refusal (``--no-probe`` skips that) to show what the refusal prevents.
+
+Last line: ``RESULT unstable_unrefused_runs=<count>`` (goal 0).
+
+Usage::
+
+    python benchmarks/run_time_vs_error.py [--resolutions 6 8 12 16 24] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coupler.case import loads_case
+from coupler.errors import CaseError, CouplerError
+from coupler.native.fluid import FluidModel
+from coupler.native.simulation import MIN_DENSITY_RATIO, CoupledModel, RigidBodies, run_coupled
+
+G = 9.81
+
+
+def hasimoto_factor(c: float) -> float:
+    """U / U_Stokes of a simple cubic array at solid fraction c (Sangani & Acrivos 1982)."""
+    return 1 - 1.7601 * c ** (1 / 3) + c - 1.5593 * c**2 + 3.9799 * c ** (8 / 3) - 3.0734 * c ** (10 / 3)
+
+
+def settling_error(cells_per_d: int, box_over_d: float = 2.0, cfl: float = 0.5) -> tuple[float, float, int]:
+    """Relative terminal-velocity error, wall seconds and steps of the periodic Stokes settling."""
+    d, nu, rho_s, rho_f = 0.01, 4e-3, 2650.0, 1000.0
+    side = box_over_d * d
+    c = math.pi * d**3 / 6.0 / side**3
+    drive = G * (1.0 + (rho_s - rho_f) / rho_f * c)
+    periodic = "\n".join(f'{a}_{s} = {{ type = "periodic" }}' for a in "xyz" for s in ("min", "max"))
+    case = loads_case(f"""
+name = "periodic_settling"
+[domain]
+upper = [{side}, {side}, {side}]
+cell_size = {d / cells_per_d}
+[fluids.water]
+density = {rho_f}
+viscosity = {nu}
+[fluid]
+driving_acceleration = [0.0, 0.0, {drive}]
+advection = "central"
+[boundaries]
+{periodic}
+[grains]
+density = {rho_s}
+placement = "explicit"
+[[grains.classes]]
+name = "sphere"
+diameter = {d}
+shape = "sphere"
+[[grains.bodies]]
+class = "sphere"
+position = [{side / 2}, {side / 2}, {side / 2}]
+[time]
+end = 1.0
+cfl = {cfl}
+""")
+    start = time.perf_counter()
+    fluid = FluidModel.from_case(case)
+    model = CoupledModel(case, fluid, RigidBodies.from_case(case, motion="free"))
+    expected = (rho_s - rho_f) * G * d**2 / (18.0 * rho_f * nu) * hasimoto_factor(c)
+    tau = side**2 / (4.0 * math.pi**2 * nu)
+    dt = fluid.stable_dt()
+    while model.time < 6.0 * tau:
+        model.step(dt)
+    w = fluid.w_ccf[:, :, :-1]
+    alpha = model.solid.alpha["ccf"][:, :, :-1]
+    slip = float(((1.0 - alpha) * (w - model.bodies.velocity[0, 2])).mean())
+    return slip / expected - 1.0, time.perf_counter() - start, model.steps
+
+
+BOX = """
+name = "stability_box"
+[domain]
+upper = [0.08, 0.08, 0.12]
+cell_size = 0.005
+[fluid]
+[grains]
+density = {rho_s}
+placement = "explicit"
+[[grains.classes]]
+name = "D25"
+diameter = 0.025
+[[grains.bodies]]
+class = "D25"
+position = [0.03, 0.04, 0.05]
+[[grains.bodies]]
+class = "D25"
+position = [0.05, 0.04, 0.085]
+quaternion = [0.9238795, 0.3826834, 0.0, 0.0]
+[contact]
+normal_stiffness = {kn}
+restitution = 0.3
+friction = 0.5
+[time]
+end = {end}
+cfl = {cfl}
+[output]
+interval = {end}
+vtk = false
+contacts = false
+"""
+
+
+def stability_run(cfl: float, ratio: float, kn: float, end: float, probe: bool) -> tuple[str, str]:
+    """Run the closed-box scene; returns (verdict, detail)."""
+    case = loads_case(BOX.format(rho_s=ratio * 998.2, kn=kn, end=end, cfl=cfl))
+    bound = 2.0 * math.sqrt(2.0 * G * 0.12)  # twice the free-fall speed over the box height
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            summary = run_coupled(case, Path(tmp) / "run", progress=False)
+        except CaseError as exc:
+            detail = str(exc).split(": ", 2)[-1]
+            if probe:
+                outcome = _probe(case, bound)
+                detail += f" [run anyway: {outcome}]"
+            return "refused", detail
+        except CouplerError as exc:
+            return "failed", str(exc)[:80]
+    if not summary["max_speed"] <= bound:
+        return "failed", f"grain speed {summary['max_speed']:.3g} m/s > {bound:.3g} m/s"
+    return "bounded", f"max grain speed {summary['max_speed']:.3g} m/s, {summary['steps']} steps"
+
+
+def _probe(case, bound: float) -> str:
+    """Run a refused case past the refusal (same loop, without the density check)."""
+    from coupler.native.dem.model import DemModel
+
+    try:
+        fluid = FluidModel.from_case(case)
+        model = CoupledModel(case, fluid, DemModel.from_case(case))
+        while model.time < case.time.end:
+            model.step(min(fluid.stable_dt(), case.time.end - model.time + 1e-12))
+            speed = float(np.abs(np.asarray(model.bodies.velocity)).max())
+            if not speed <= bound:
+                return f"unstable, grain speed {speed:.3g} m/s at t = {model.time:.3g} s"
+        return "bounded"
+    except (CouplerError, FloatingPointError) as exc:
+        return f"unstable ({str(exc)[:60]})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--resolutions", type=int, nargs="*", default=[6, 8, 12, 16, 24])
+    parser.add_argument("--quick", action="store_true", help="a shorter stability map")
+    parser.add_argument("--no-probe", action="store_true", help="do not run refused cases past the refusal")
+    args = parser.parse_args()
+
+    print("Settling sphere, Re < 0.1, periodic box 2 D, viscous CFL 0.5 (Stokes x Hasimoto)")
+    print(f"{'D/dx':>5} {'steps':>6} {'error %':>8} {'wall s':>8} {'wall/prev':>9}")
+    prev = None
+    for n in args.resolutions:
+        err, wall, steps = settling_error(n)
+        ratio = "" if prev is None else f"{wall / prev:9.2f}"
+        print(f"{n:5d} {steps:6d} {100 * err:8.2f} {wall:8.1f} {ratio:>9}", flush=True)
+        prev = wall
+
+    end = 0.1
+    cfls = [0.1, 0.5, 1.0] if args.quick else [0.1, 0.3, 0.5, 0.7, 1.0]
+    ratios = [1.2, 1.5, 2.65, 5.0] if args.quick else [1.2, 1.35, 1.5, 2.0, 2.65, 5.0]
+    stiff = [1.0e3, 1.0e5] if args.quick else [1.0e3, 1.0e4, 1.0e5, 1.0e6]
+    print(f"\nStability map: two grains falling in a closed water box, {end} s; refusal bound "
+          f"rho_s/rho_f >= {MIN_DENSITY_RATIO}")
+    print(f"{'CFL':>5} {'rho_s/rho_f':>11} {'k_n N/m':>9} {'verdict':>8}  detail")
+    unstable_unrefused = 0
+    runs = [(c, r, 1.0e4) for c in cfls for r in ratios] + [(0.5, 2.65, k) for k in stiff]
+    for cfl, ratio, kn in runs:
+        verdict, detail = stability_run(cfl, ratio, kn, end, probe=not args.no_probe)
+        if verdict == "failed":
+            unstable_unrefused += 1
+        print(f"{cfl:5.2f} {ratio:11.2f} {kn:9.1e} {verdict:>8}  {detail}", flush=True)
+    print(f"RESULT unstable_unrefused_runs={unstable_unrefused}")
+
+
+if __name__ == "__main__":
+    main()
