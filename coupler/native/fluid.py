@@ -148,6 +148,7 @@ class FluidModel:
         self.steps = 0
         self.pressure_reports: list[PressureReport] = []
         self._phi_inner: FloatArray | None = None
+        self._problem_cache = None
         self._update_properties()
         if pressure_solver == "fft" and not self._uniform_density():
             raise CaseError("fluid.pressure_solver: 'fft' needs a uniform density (no free surface, no solid)")
@@ -241,6 +242,7 @@ class FluidModel:
         self.rho_solid = float(rho_solid)
         self.solid_at_rest = at_rest
         self._update_properties()
+        self._problem_cache = None  # a solid set between predict and project enters the projection
 
     # --- helpers ----------------------------------------------------------------------
 
@@ -359,7 +361,7 @@ class FluidModel:
 
     def project(self, dt: float) -> None:
         """Pressure solve and correction (A.4.1)-(A.4.9); ``P += phi``; advances the time."""
-        problem = getattr(self, "_problem_cache", None) or self._problem()
+        problem = self._problem_cache if self._problem_cache is not None else self._problem()
         phi = self._projection(self.u_fcc, self.v_cfc, self.w_ccf, dt, problem)
         self.boundaries.apply_to_velocity(self.grid, self.u_fcc, self.v_cfc, self.w_ccf, self.time + dt)
         if self._phi_inner is not None:
