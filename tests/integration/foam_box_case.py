@@ -32,22 +32,19 @@ HEADER = """FoamFile
 
 
 def require_openfoam() -> None:
-    """Skip without OpenFOAM or the plugin, unless CI=true (then fail)."""
-    import pytest
-
+    """Skip without OpenFOAM or the plugin, unless CI=true (then fail); builds a stale plugin."""
+    from coupler.errors import CouplerError
     from coupler.foam.setup import ensure_plugin
+    from tests.conftest import require
 
-    missing = [exe for exe in ("interFoam", "blockMesh") if shutil.which(exe) is None]
-    reason = f"OpenFOAM programs not found: {missing}" if missing else ""
-    if not reason:
-        try:
-            ensure_plugin()
-        except Exception as exc:  # noqa: BLE001 - any setup failure means "not available"
-            reason = f"coupler plugin not available: {exc}"
-    if reason:
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(reason)
-        pytest.skip(reason)
+    missing = [exe for exe in ("interFoam", "pimpleFoam", "blockMesh") if shutil.which(exe) is None]
+    require(not missing, f"OpenFOAM programs {missing} (Debian package openfoam)")
+    reason = ""
+    try:
+        ensure_plugin()
+    except CouplerError as exc:
+        reason = str(exc)
+    require(not reason, f"the coupler OpenFOAM plugin (run `coupler setup`: {reason})")
 
 
 def foam_env() -> dict[str, str]:
