@@ -54,6 +54,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.errors import CouplerError, ExternalCodeError
+from coupler.foam.dictionary import Quoted
 
 __all__ = [
     "DEFAULT_FIELDS",
@@ -279,13 +280,14 @@ class FoamExchange:
         Returns
         -------
         dict
-            Keyword -> value, in the form :mod:`coupler.foam.dictionary` writes.
+            Keyword -> value, in the form :mod:`coupler.foam.dictionary` writes
+            (paths as :class:`~coupler.foam.dictionary.Quoted`).
         """
         return {
             "type": "couplerExchange",
-            "libs": [f'"{Path(plugin).resolve()}"'],
+            "libs": [Quoted(str(Path(plugin).resolve()))],
             "transport": self.transport,
-            "address": f'"{self.address}"',
+            "address": Quoted(self.address),
             "port": self.port,
             "timeout": self.timeout,
             "peerPid": os.getpid() if peer_pid is None else int(peer_pid),
@@ -295,11 +297,12 @@ class FoamExchange:
     def function_object_text(self, plugin: str | os.PathLike[str], peer_pid: int | None = None,
                              name: str = "coupler") -> str:
         """The same entry as OpenFOAM dictionary text (for hand-written controlDicts)."""
-        body = []
-        for key, value in self.function_object(plugin, peer_pid).items():
+        def text(value: Any) -> str:
             if isinstance(value, list):
-                value = "(" + " ".join(str(v) for v in value) + ")"
-            body.append(f"        {key} {value};")
+                return "(" + " ".join(text(v) for v in value) + ")"
+            return f'"{value}"' if isinstance(value, Quoted) else str(value)
+
+        body = [f"        {key} {text(value)};" for key, value in self.function_object(plugin, peer_pid).items()]
         return f"    {name}\n    {{\n" + "\n".join(body) + "\n    }\n"
 
     def attach(self, process: subprocess.Popen[Any] | None, log_path: str | os.PathLike[str] | None = None) -> None:
