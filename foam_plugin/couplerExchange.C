@@ -304,7 +304,8 @@ Foam::functionObjects::couplerExchange::couplerExchange
     stopped_(false),
     ended_(false),
     exchangeSeconds_(0),
-    waitSeconds_(0)
+    waitSeconds_(0),
+    sendSeconds_(0)
 {
     read(dict);
 
@@ -459,6 +460,7 @@ bool Foam::functionObjects::couplerExchange::execute()
         }
     }
     const double computeSeconds = since(t0);
+    const auto tc = std::chrono::steady_clock::now();
     std::ostringstream meta;
     meta.precision(17);
     meta << "time " << mesh_.time().value()
@@ -467,9 +469,11 @@ bool Foam::functionObjects::couplerExchange::execute()
          << " timeIndex " << mesh_.time().timeIndex()
          << " stepSeconds " << stepSeconds
          << " exchangeSeconds " << exchangeSeconds_
-         << " waitSeconds " << waitSeconds_;
+         << " waitSeconds " << waitSeconds_
+         << " sendSeconds " << sendSeconds_;
     channel_->send(couplerChannel::STATE, meta.str(), parts);
     const auto tSent = std::chrono::steady_clock::now();
+    sendSeconds_ = std::chrono::duration<double>(tSent - tc).count();
     receiveSolid();
     lastReturn_ = std::chrono::steady_clock::now();
     exchangeSeconds_ = since(t0);

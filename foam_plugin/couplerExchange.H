@@ -74,6 +74,8 @@ class couplerExchange
     double exchangeSeconds_;
     //- Part of exchangeSeconds_ spent waiting for the reply (incl. the peer's work)
     double waitSeconds_;
+    //- Part of exchangeSeconds_ spent sending the state
+    double sendSeconds_;
     std::chrono::steady_clock::time_point lastReturn_;
 
     tmp<volScalarField> fluidDensity() const;

@@ -125,6 +125,8 @@ class FoamState:
         Wall time OpenFOAM spent in the previous exchange (slowest rank) [s].
     wait_seconds : float
         Part of it spent waiting for this end's reply (its work and the wake-ups) [s].
+    send_seconds : float
+        Part of it spent sending the state (blocks while this end is not scheduled to read) [s].
     """
 
     time: float
@@ -134,6 +136,7 @@ class FoamState:
     step_seconds: float
     exchange_seconds: float
     wait_seconds: float = 0.0
+    send_seconds: float = 0.0
 
 
 @dataclass
@@ -543,7 +546,7 @@ class FoamExchange:
                                                                            (geo.n_cells, w))
                   for name, w in geo.field_widths.items()}
         meta0: dict[str, str] = {}
-        step = exchange = wait = 0.0
+        step = exchange = wait = send = 0.0
         ended = 0
         for rank in self._ranks:
             mtype, meta, data = self._receive_message(rank, "the state after a time step")
@@ -556,6 +559,7 @@ class FoamExchange:
             step = max(step, float(meta.get("stepSeconds", 0.0)))
             exchange = max(exchange, float(meta.get("exchangeSeconds", 0.0)))
             wait = max(wait, float(meta.get("waitSeconds", 0.0)))
+            send = max(send, float(meta.get("sendSeconds", 0.0)))
             raw = np.frombuffer(data, dtype=np.uint8)
             offset = 0
             for name, w in geo.field_widths.items():
@@ -583,7 +587,7 @@ class FoamExchange:
             return None
         return FoamState(time=float(meta0["time"]), delta_t=float(meta0["deltaT"]),
                          time_index=int(meta0["timeIndex"]), fields=fields, step_seconds=step,
-                         exchange_seconds=exchange, wait_seconds=wait)
+                         exchange_seconds=exchange, wait_seconds=wait, send_seconds=send)
 
     def _require_geometry(self) -> FoamGeometry:
         if self._geometry is None:
