@@ -69,3 +69,25 @@ def test_non_positive_stiffness_is_refused():
     text = (CASES / "collision_pair.toml").read_text().replace("normal_stiffness = 1.0e6", "normal_stiffness = -1.0")
     with pytest.raises(CaseError, match="normal_stiffness"):
         loads_case(text, source="neg.toml")
+
+
+def test_state_round_trip_and_held_external_force():
+    case = load_case(CASES / "bed_pour.toml", ["grains.count=20", "grains.region.upper=[1.0, 0.5, 0.4]"])
+    model = DemModel.from_case(case)
+    dt = model.stable_dt()
+    model.step(dt, 2000)  # some contacts with history
+    state = model.get_state()
+    model.step(dt, 300)
+    after = np.array(model.position)
+    model.set_state(state)
+    model.step(dt, 300)
+    np.testing.assert_array_equal(model.position, after)  # bitwise: checkpoints restore everything
+    # a held external force on a free body adds F/m to its acceleration
+    free = DemModel.from_case(load_case(CASES / "collision_pair.toml"))
+    force = np.array([[0.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
+    free.set_external(force, np.zeros((2, 3)))
+    dt = free.stable_dt()
+    free.step(dt, 100)
+    expected = 2.0 / free.mass[0] * 100 * dt
+    assert abs(free.velocity[0, 1] - expected) <= 1e-12 * expected
+    assert free.velocity[1, 1] == 0.0

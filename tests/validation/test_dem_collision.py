@@ -59,5 +59,6 @@ def test_restitution_and_duration_hooke(restitution):
 
 def test_restitution_hertz():
     e, _, _ = _collide(0.5, fraction=0.05, model="hertz")
-    # Tsuji / LIGGGHTS Hertz damping gives e close to, not exactly, the target (Thornton et al. 2013).
-    assert abs(e - 0.5) <= 0.08, e
+    # The LIGGGHTS Hertz dashpot (Tsuji-type, -2 sqrt(5/6) beta sqrt(S_n m)) gives e close to, not
+    # exactly, the target (Thornton et al. 2013); measured 0.496 here.
+    assert abs(e - 0.5) <= 0.02 * 0.5, e
