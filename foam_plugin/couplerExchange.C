@@ -14,6 +14,8 @@
 #include <cstring>
 #include <sstream>
 #include <unistd.h>
+#include <fcntl.h>
+#include <sys/mman.h>
 
 namespace Foam
 {
@@ -303,6 +305,8 @@ Foam::functionObjects::couplerExchange::couplerExchange
     nuFluid_(1.004e-6),
     stopped_(false),
     ended_(false),
+    shm_(nullptr),
+    shmBytes_(0),
     exchangeSeconds_(0),
     waitSeconds_(0),
     sendSeconds_(0)
@@ -346,6 +350,38 @@ Foam::functionObjects::couplerExchange::couplerExchange
 
     // Global cell index of each local cell.
     const label n = mesh_.nCells();
+
+    // Optional shared-memory payload: the state's arrays go through a mapped
+    // file, the socket carries only the header (one wake-up of the peer).
+    const fileName shmPrefix = dict.getOrDefault<fileName>("sharedMemory", fileName());
+    if (!shmPrefix.empty() && transport != "file")
+    {
+        size_t bytes = 8 + 32*size_t(n);
+        for (const word& f : fields_)
+        {
+            bytes += 8*size_t(n)*size_t(mag(fieldWidth(f)));
+        }
+        shmPath_ = shmPrefix + "." + std::to_string(Pstream::myProcNo());
+        const int fd = ::open(shmPath_.c_str(), O_RDWR | O_CREAT | O_TRUNC, 0600);
+        if (fd < 0 || ::ftruncate(fd, off_t(bytes)) != 0)
+        {
+            FatalError.throwExceptions(false);
+            FatalErrorInFunction
+                << "coupler exchange: cannot create shared memory " << shmPath_.c_str()
+                << exit(FatalError);
+        }
+        void* map = ::mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+        ::close(fd);
+        if (map == MAP_FAILED)
+        {
+            FatalError.throwExceptions(false);
+            FatalErrorInFunction
+                << "coupler exchange: cannot map shared memory " << shmPath_.c_str()
+                << exit(FatalError);
+        }
+        shm_ = static_cast<char*>(map);
+        shmBytes_ = bytes;
+    }
     List<int64_t> globalCell(n);
     if (Pstream::parRun())
     {
@@ -381,8 +417,12 @@ Foam::functionObjects::couplerExchange::couplerExchange
          << " nCells " << n
          << " nGlobalCells " << returnReduce(n, sumOp<label>())
          << " pid " << ::getpid()
-         << " time " << mesh_.time().value()
-         << " fields";
+         << " time " << mesh_.time().value();
+    if (shm_)
+    {
+        meta << " shm " << shmPath_ << " shmBytes " << shmBytes_;
+    }
+    meta << " fields";
     for (const word& f : fields_)
     {
         const label width = fieldWidth(f);
@@ -471,7 +511,21 @@ bool Foam::functionObjects::couplerExchange::execute()
          << " exchangeSeconds " << exchangeSeconds_
          << " waitSeconds " << waitSeconds_
          << " sendSeconds " << sendSeconds_;
-    channel_->send(couplerChannel::STATE, meta.str(), parts);
+    if (shm_)
+    {
+        size_t offset = 0;
+        for (const auto& p : parts)
+        {
+            std::memcpy(shm_ + offset, p.first, p.second);
+            offset += p.second;
+        }
+        meta << " shmData " << offset;
+        channel_->send(couplerChannel::STATE, meta.str(), {});
+    }
+    else
+    {
+        channel_->send(couplerChannel::STATE, meta.str(), parts);
+    }
     const auto tSent = std::chrono::steady_clock::now();
     sendSeconds_ = std::chrono::duration<double>(tSent - tc).count();
     receiveSolid();
@@ -501,6 +555,11 @@ bool Foam::functionObjects::couplerExchange::end()
     if (channel_)
     {
         channel_->close();
+    }
+    if (shm_)
+    {
+        ::munmap(shm_, shmBytes_);
+        shm_ = nullptr;
     }
     return true;
 }

@@ -39,6 +39,7 @@ Usage
                 timeout     30;            // s, dead/silent peer limit
                 peerPid     1234;          // optional: checked in file mode
                 fields      (p U rho forceDensity);
+                sharedMemory "/dev/shm/x"; // optional: state arrays via <prefix>.<rank>
                 rhoFluid    998.2;         // kg/m3 without a "rho" field
                 nuFluid     1.004e-6;      // m2/s without a turbulence model
             }
@@ -71,6 +72,10 @@ class couplerExchange
     scalar rhoFluid_;
     bool stopped_;
     bool ended_;
+    //- Shared-memory payload (sharedMemory <prefix>; unix and tcp only)
+    std::string shmPath_;
+    char* shm_;
+    size_t shmBytes_;
     double exchangeSeconds_;
     //- Part of exchangeSeconds_ spent waiting for the reply (incl. the peer's work)
     double waitSeconds_;

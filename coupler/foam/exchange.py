@@ -37,6 +37,7 @@ Typical use (the coupled loop drives it)::
 from __future__ import annotations
 
 import contextlib
+import mmap
 import os
 import re
 import selectors
@@ -217,6 +218,10 @@ class FoamExchange:
     fields : sequence of str
         What OpenFOAM sends each step (``p`` or ``p_rgh``, ``U``, ``rho``, ``forceDensity``,
         or any volScalarField / volVectorField of the solver).
+    shared_memory : bool
+        Sockets only: the state's arrays travel through a mapped file in ``/dev/shm`` and the
+        socket carries the header alone, so this end wakes once per step (measured: OpenFOAM's
+        send of 0.8 MB otherwise blocks for 3-10 ms whenever this process waits for a CPU).
     """
 
     def __init__(
@@ -226,6 +231,7 @@ class FoamExchange:
         n_ranks: int = 1,
         timeout: float = 30.0,
         fields: Sequence[str] = DEFAULT_FIELDS,
+        shared_memory: bool = True,
     ) -> None:
         if transport not in TRANSPORTS:
             raise CouplerError(f"coupling.transport: unknown transport {transport!r}; valid: {', '.join(TRANSPORTS)}")
@@ -246,6 +252,10 @@ class FoamExchange:
         self._listener: socket.socket | None = None
         self.port = 0
         self.folder.mkdir(parents=True, exist_ok=True)
+        self.shared_memory_prefix: str | None = None
+        if shared_memory and transport != "file":
+            shm_root = Path("/dev/shm") if Path("/dev/shm").is_dir() else self.folder
+            self.shared_memory_prefix = str(shm_root / f"coupler_{os.getpid()}_{id(self):x}")
         if transport == "unix":
             self.address = str(self.folder / "coupler.sock")
             if len(self.address) > 100:
@@ -295,6 +305,7 @@ class FoamExchange:
             "timeout": self.timeout,
             "peerPid": os.getpid() if peer_pid is None else int(peer_pid),
             "fields": list(self.fields),
+            **({"sharedMemory": Quoted(self.shared_memory_prefix)} if self.shared_memory_prefix else {}),
         }
 
     def function_object_text(self, plugin: str | os.PathLike[str], peer_pid: int | None = None,
@@ -481,6 +492,10 @@ class FoamExchange:
             centres[cells] = c
             volumes[cells] = v
             rank.n_cells, rank.cells, rank.pid = n, cells, int(meta.get("pid", 0))
+            if "shm" in meta:
+                with open(meta["shm"], "rb") as handle:
+                    rank.buffers["shm"] = mmap.mmap(handle.fileno(), int(meta["shmBytes"]), access=mmap.ACCESS_READ)
+                os.unlink(meta["shm"])  # both ends hold their mapping; nothing is left behind
             widths = {w.split(":")[0]: w.split(":")[1] for w in meta.get("fields", "").split()}
             pids.append(rank.pid)
             self._ranks.append(rank)
@@ -556,6 +571,9 @@ class FoamExchange:
             if mtype != STATE:
                 self._protocol(mtype, STATE)
             meta0 = meta0 or meta
+            if "shmData" in meta:
+                # The arrays are in the shared mapping; copy them out before OpenFOAM's next step.
+                data = memoryview(bytearray(memoryview(rank.buffers["shm"])[:int(meta["shmData"])]))
             step = max(step, float(meta.get("stepSeconds", 0.0)))
             exchange = max(exchange, float(meta.get("exchangeSeconds", 0.0)))
             wait = max(wait, float(meta.get("waitSeconds", 0.0)))
@@ -600,6 +618,8 @@ class FoamExchange:
             if rank.sock is not None:
                 rank.sock.close()
                 rank.sock = None
+            if "shm" in rank.buffers:
+                rank.buffers.pop("shm").close()
         if self._listener is not None:
             self._listener.close()
             self._listener = None
