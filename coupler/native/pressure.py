@@ -371,14 +371,12 @@ class _Multigrid:
         self._smooth(problem, e, b, (0, 1))
         r = np.empty_like(b)
         pk.residual(e, b, problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet, r)
-        rc = r
-        for axis in range(3):
-            rc = np.add.reduceat(rc, entry.starts[axis], axis=axis)
-        rc /= entry.factors[0] * entry.factors[1] * entry.factors[2]
-        ec = self.vcycle(level + 1, np.ascontiguousarray(rc))
-        for axis in range(3):
-            ec = np.repeat(ec, entry.counts[axis], axis=axis)
-        e += ec
+        fx, fy, fz = entry.factors
+        rc = np.empty(self.levels[level + 1].problem.shape)
+        pk.restrict_sum(r, fx, fy, fz, rc)
+        rc /= fx * fy * fz
+        ec = self.vcycle(level + 1, rc)
+        pk.prolong_add(ec, fx, fy, fz, e)
         self._smooth(problem, e, b, (1, 0))
         return e
 
@@ -426,10 +424,8 @@ def solve_multigrid_cg(
         pk.apply_laplacian(p, *args, ap)
         ap *= -1.0
         alpha = sz / float(np.vdot(p, ap))
-        phi += alpha * p
-        s -= alpha * ap
+        rel = float(np.sqrt(pk.cg_update(phi, s, p, ap, alpha))) / norm_b
         iterations += 1
-        rel = float(np.sqrt(np.vdot(s, s))) / norm_b
         if rel <= tolerance:
             # confirm with the true residual (the recursive one drifts by round-off)
             rel = np.sqrt(pk.residual(phi, b, *args, r)) / norm_b
@@ -445,7 +441,7 @@ def solve_multigrid_cg(
         sz_new = float(np.vdot(s, z))
         beta = sz_new / sz
         sz = sz_new
-        p = z + beta * p
+        pk.cg_direction(p, z, beta)
     if problem.singular:
         phi -= phi.mean()
     return phi, PressureReport("multigrid", iterations, float(rel), time.perf_counter() - start)

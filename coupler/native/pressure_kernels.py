@@ -21,6 +21,12 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = [
+    "cg_update",
+    "cg_direction",
+    "prolong_add",
+    "prolong_add_reference",
+    "restrict_sum",
+    "restrict_sum_reference",
     "apply_laplacian",
     "apply_laplacian_reference",
     "residual",
@@ -222,3 +228,72 @@ def sor_colour_sweep_reference(phi, rhs, cx, cy, cz, periodic, dirichlet, omega,
     i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
     mask = ((i + j + k) % 2 == colour) & (d > 0.0)
     phi[mask] = (1.0 - omega) * phi[mask] + omega * (s[mask] - rhs[mask]) / d[mask]
+
+
+@njit(cache=True, parallel=True)
+def restrict_sum(fine, fx, fy, fz, coarse):
+    """``coarse[I, J, K] = sum of fine[i, j, k]`` over ``i // fx == I`` (and so on): block sums of
+    the multigrid restriction (blocks of ``f`` cells from index 0, a shorter last block)."""
+    nx, ny, nz = fine.shape
+    cx, cy, cz = coarse.shape
+    for ci in prange(cx):
+        for cj in range(cy):
+            for ck in range(cz):
+                coarse[ci, cj, ck] = 0.0
+        for i in range(ci * fx, min((ci + 1) * fx, nx)):
+            for j in range(ny):
+                cj = j // fy
+                for k in range(nz):
+                    coarse[ci, cj, k // fz] += fine[i, j, k]
+
+
+@njit(cache=True, parallel=True)
+def prolong_add(coarse, fx, fy, fz, fine):
+    """``fine[i, j, k] += coarse[i // fx, j // fy, k // fz]``: injection of the coarse correction."""
+    nx, ny, nz = fine.shape
+    for i in prange(nx):
+        ci = i // fx
+        for j in range(ny):
+            cj = j // fy
+            for k in range(nz):
+                fine[i, j, k] += coarse[ci, cj, k // fz]
+
+
+def restrict_sum_reference(fine, fx, fy, fz):
+    """numpy reference of :func:`restrict_sum`."""
+    out = fine
+    for axis, f in enumerate((fx, fy, fz)):
+        out = np.add.reduceat(out, np.arange(0, out.shape[axis], f), axis=axis)
+    return out
+
+
+def prolong_add_reference(coarse, fx, fy, fz, fine):
+    """numpy reference of :func:`prolong_add` (returns the new fine array)."""
+    out = coarse
+    for axis, f in enumerate((fx, fy, fz)):
+        out = np.repeat(out, f, axis=axis)[(slice(None),) * axis + (slice(0, fine.shape[axis]),)]
+    return fine + out
+
+
+@njit(cache=True)
+def cg_update(phi, s, p, ap, alpha):
+    """``phi += alpha p``, ``s -= alpha ap`` (flat loops); returns ``s . s``."""
+    phi_f = phi.reshape(-1)
+    s_f = s.reshape(-1)
+    p_f = p.reshape(-1)
+    ap_f = ap.reshape(-1)
+    total = 0.0
+    for n in range(phi_f.size):
+        phi_f[n] += alpha * p_f[n]
+        s_f[n] -= alpha * ap_f[n]
+        total += s_f[n] * s_f[n]
+    return total
+
+
+@njit(cache=True)
+def cg_direction(p, z, beta):
+    """``p = z + beta p`` in place."""
+    p_f = p.reshape(-1)
+    z_f = z.reshape(-1)
+    for n in range(p_f.size):
+        p_f[n] = z_f[n] + beta * p_f[n]

@@ -128,3 +128,29 @@ def test_multigrid_is_much_faster_than_sor_in_iterations() -> None:
     _, sor = solve_pressure("sor", problem, rhs, tolerance=1e-8, max_iterations=100000)
     assert mg.iterations <= 40
     assert sor.iterations >= 5 * mg.iterations
+
+
+@pytest.mark.parametrize("shape,factors", [((7, 4, 5), (2, 2, 2)), ((6, 1, 9), (2, 1, 2))])
+def test_restriction_and_prolongation_kernels_match_numpy(shape, factors) -> None:
+    rng = np.random.default_rng(6)
+    fine = rng.standard_normal(shape)
+    coarse_shape = tuple(-(-n // f) for n, f in zip(shape, factors, strict=True))
+    coarse = np.empty(coarse_shape)
+    pk.restrict_sum(fine, *factors, coarse)
+    assert np.max(np.abs(coarse - pk.restrict_sum_reference(fine, *factors))) <= 1e-13
+    correction = rng.standard_normal(coarse_shape)
+    expected = pk.prolong_add_reference(correction, *factors, fine)
+    pk.prolong_add(correction, *factors, fine)
+    assert np.max(np.abs(fine - expected)) <= 1e-14
+
+
+def test_cg_vector_kernels_match_numpy() -> None:
+    rng = np.random.default_rng(9)
+    phi, s, p, ap, z = (rng.standard_normal((5, 4, 3)) for _ in range(5))
+    phi_ref, s_ref = phi + 0.3 * p, s - 0.3 * ap
+    total = pk.cg_update(phi, s, p, ap, 0.3)
+    assert np.max(np.abs(phi - phi_ref)) <= 1e-15 and np.max(np.abs(s - s_ref)) <= 1e-15
+    assert abs(total - np.sum(s_ref**2)) <= 1e-12 * np.sum(s_ref**2)
+    p_ref = z + 0.7 * p
+    pk.cg_direction(p, z, 0.7)
+    assert np.max(np.abs(p - p_ref)) <= 1e-15
