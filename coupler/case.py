@@ -441,7 +441,7 @@ class Coupling(_Model):
 
     backend: Literal["native", "external"] = "native"
     interval: Annotated[int, Strict(), Field(ge=1)] = 1
-    transport: Literal["socket", "file"] = "socket"
+    transport: Literal["socket", "unix", "tcp", "file"] = "socket"
     ranks: Annotated[int, Strict(), Field(ge=1)] = 1
 
 
@@ -877,7 +877,7 @@ KEY_DOCS: dict[str, str] = {
     "time.dem_substeps": "DEM sub-steps per fluid step (absent = from the DEM limit)",
     "coupling.backend": "native (Python + numba) or external (OpenFOAM + LIGGGHTS)",
     "coupling.interval": "fluid steps per exchange with the DEM",
-    "coupling.transport": "external exchange: socket or file",
+    "coupling.transport": "external exchange: socket (= unix), unix (Unix socket), tcp (127.0.0.1 only) or file",
     "coupling.ranks": "MPI ranks of OpenFOAM",
     "output.interval": "s of simulated time between frames (default time.end/100)",
     "output.fields": "fluid snapshot fields: alpha_water, velocity, pressure, solid_fraction, nu_t",
