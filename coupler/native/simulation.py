@@ -745,7 +745,7 @@ def run_coupled(
         writer.write_frame(
             t,
             contacts=contacts,
-            position=np.asarray(bodies.position),
+            position=np.asarray(getattr(bodies, "unwrapped_position", bodies.position)),
             quaternion=np.asarray(bodies.quaternion),
             velocity=np.asarray(bodies.velocity),
             omega=np.asarray(bodies.omega),
