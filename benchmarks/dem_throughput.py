@@ -24,6 +24,9 @@ from coupler.case import loads_case
 from coupler.native.dem import Clump, ContactLaw, DemModel
 from coupler.native.dem.neighbours_kernels import bitonic_argsort, counting_argsort
 
+#: Timed runs per engine and setting; the best is reported (shared machine).
+REPEATS = 3
+
 CASE = """
 name = "bench_pour"
 description = "1000 five-sphere clumps falling into a 1 m x 0.5 m box (benchmark)"
@@ -66,22 +69,28 @@ def bench_case(model: str):
     return loads_case(CASE.format(classes=classes, model=model), source="bench_pour.toml")
 
 
-def native_rate(case, n_steps: int, sort: str = "counting", threads: int | None = None) -> dict[str, float]:
-    model = DemModel.from_case(case, sort=sort, threads=threads)
-    dt = model.stable_dt()
-    model.step(dt, 10)  # compile / warm up
-    t0 = time.perf_counter()
-    model.step(dt, n_steps)
-    wall = time.perf_counter() - t0
+def native_rate(case, n_steps: int, sort: str = "counting", threads: int | None = None,
+                repeats: int = REPEATS) -> dict[str, float]:
+    """Best of ``repeats`` runs of ``n_steps`` from the same start (the machine is shared: take the least loaded)."""
+    wall = float("inf")
+    for _ in range(repeats):
+        model = DemModel.from_case(case, sort=sort, threads=threads)
+        dt = model.stable_dt()
+        model.step(dt, 10)  # compile / warm up
+        t0 = time.perf_counter()
+        model.step(dt, n_steps)
+        wall = min(wall, time.perf_counter() - t0)
     return {"sphere_steps_per_s": model.n_spheres * n_steps / wall, "n_spheres": model.n_spheres,
             "dt_s": dt, "wall_s": wall, "rebuilds": model.rebuilds}
 
 
-def liggghts_rate(case, n_steps: int) -> dict[str, float] | None:
+def liggghts_rate(case, n_steps: int, repeats: int = REPEATS) -> dict[str, float] | None:
+    """Best of ``repeats`` LIGGGHTS runs (setup and insertion not timed)."""
     try:
         from coupler.liggghts.run import run_liggghts_steps
 
-        return run_liggghts_steps(case, n_steps)
+        runs = [run_liggghts_steps(case, n_steps) for _ in range(repeats)]
+        return max(runs, key=lambda r: r["sphere_steps_per_s"])
     except Exception as exc:  # noqa: BLE001 - report why LIGGGHTS could not run, keep the native numbers
         print(f"LIGGGHTS not run: {type(exc).__name__}: {exc}")
         return None
@@ -162,7 +171,7 @@ def main() -> None:
         print(f"{model:>6} {one['n_spheres']:>8} {one['dt_s']:>10.3g} {one['sphere_steps_per_s']:>13.3g} "
               f"{two['sphere_steps_per_s']:>13.3g} {lig_rate:>10.3g} {ratio:>21.2f}")
     case = bench_case("hertz")
-    rates = {s: native_rate(case, max(200, args.steps // 4), sort=s, threads=1)["sphere_steps_per_s"]
+    rates = {s: native_rate(case, max(200, args.steps // 4), sort=s, threads=1, repeats=1)["sphere_steps_per_s"]
              for s in ("counting", "bitonic")}
     print(f"\n# neighbour sort inside the pour (1 thread; lists are rebuilt rarely, so the sort hardly shows): "
           f"counting {rates['counting']:.3g}, bitonic {rates['bitonic']:.3g} sphere-steps/s")
