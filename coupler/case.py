@@ -403,6 +403,7 @@ class Contact(_Model):
     restitution: Annotated[float, Strict(), Field(gt=0, le=1)] = 0.5
     friction: NonNegativeFloat = 0.5
     wall_friction: NonNegativeFloat | None = None
+    rolling_friction: NonNegativeFloat = 0.0
 
     @property
     def kt(self) -> float:
@@ -868,6 +869,8 @@ KEY_DOCS: dict[str, str] = {
     "contact.restitution": "normal coefficient of restitution; damping zeta = -ln e / sqrt(pi^2 + ln^2 e)",
     "contact.friction": "Coulomb friction coefficient between grains",
     "contact.wall_friction": "grain-wall friction (default contact.friction)",
+    "contact.rolling_friction": "rolling resistance mu_r, constant directional torque mu_r F_n R* (LIGGGHTS cdt); "
+    "0 = the thesis model",
     "time.end": "s",
     "time.dt": "s; fixed fluid step (refused above the CFL/viscous limit); absent = adaptive",
     "time.cfl": "target Courant number of the adaptive step",

@@ -192,6 +192,11 @@ def _materials(case: Case, templates: list[Grain]) -> tuple[str, str, str, str]:
         return f"fix             m_{name} all property/global {name} peratomtypepair {n_types} {flat}"
 
     lines = [matrix("coefficientFriction", friction)]
+    rolling = ""
+    if contact.rolling_friction > 0.0:
+        # Constant directional torque mu_r F_n R*, the native DEM's rolling resistance.
+        lines.append(matrix("coefficientRollingFriction", np.full((n_types, n_types), contact.rolling_friction)))
+        rolling = " rolling_friction cdt"
     if contact.model == "hooke":
         zeta = contact.damping_ratio
         kn, kt = contact.normal_stiffness, contact.kt
@@ -203,7 +208,7 @@ def _materials(case: Case, templates: list[Grain]) -> tuple[str, str, str, str]:
             f"Voigt (hooke/stiffness): kn = {kn:g} N/m, kt = {kt:g} N/m, zeta = {zeta:.6g} "
             f"(e = {contact.restitution:g}), c = 2 zeta sqrt(k m_eff) per type pair"
         )
-        return "\n".join(lines), "hooke/stiffness", " absolute_damping on tangential_damping on", comment
+        return "\n".join(lines), "hooke/stiffness", f"{rolling} absolute_damping on tangential_damping on", comment
     youngs = " ".join([_g(contact.youngs_modulus)] * n_types)
     poisson = " ".join([_g(contact.poisson_ratio)] * n_types)
     lines.append(f"fix             m_youngsModulus all property/global youngsModulus peratomtype {youngs}")
@@ -213,7 +218,7 @@ def _materials(case: Case, templates: list[Grain]) -> tuple[str, str, str, str]:
         f"Hertz-Mindlin: E = {contact.youngs_modulus:g} Pa, nu = {contact.poisson_ratio:g}, "
         f"e = {contact.restitution:g}"
     )
-    return "\n".join(lines), "hertz", "", comment
+    return "\n".join(lines), "hertz", rolling, comment
 
 
 def _walls(case: Case, wall_type: int, normal_model: str, pair_options: str) -> str:
@@ -229,11 +234,14 @@ def _walls(case: Case, wall_type: int, normal_model: str, pair_options: str) -> 
         z_bed = lo[2] if case.bed.elevation is None else case.bed.elevation
         if all(not (p == "zplane" and abs(v - z_bed) < 1e-12) for p, v in planes):
             planes.append(("zplane", z_bed))
+    # Sub-model keywords (rolling friction) go before `primitive`, settings after it.
+    rolling = " rolling_friction cdt" if case.contact.rolling_friction > 0.0 else ""
+    settings = pair_options.replace(rolling, "", 1) if rolling else pair_options
     lines = []
     for k, (plane, value) in enumerate(planes):
         lines.append(
-            f"fix             wall{k} all wall/gran model {normal_model} tangential history "
-            f"primitive type {wall_type} {plane} {_g(value)}{pair_options}"
+            f"fix             wall{k} all wall/gran model {normal_model} tangential history{rolling} "
+            f"primitive type {wall_type} {plane} {_g(value)}{settings}"
         )
     return "\n".join(lines)
 
