@@ -54,9 +54,10 @@ with the ratio found (benchmarks/run_time_vs_error.py maps it).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -94,6 +95,8 @@ MIN_DENSITY_RATIO = 1.5
 FAST_GRAIN_SPEED = 0.3
 #: Below this many spheres the DEM sub-steps run on one thread (thread start-up dominates).
 SERIAL_DEM_SPHERES = 4096
+#: Below this many cells a coupled step runs on one thread.
+SERIAL_CELLS = 65536
 #: Sub-samples per axis of the solid fraction (error in coupler.native.solid.solid_fraction).
 SOLID_SUBSAMPLES = 4
 
@@ -130,6 +133,20 @@ def check_density_ratio(case: Any) -> float:
             f"{MIN_DENSITY_RATIO} (explicit coupling with added mass is unstable for light grains)"
         )
     return ratio
+
+
+@contextlib.contextmanager
+def _threads(n: int | None) -> Iterator[None]:
+    """Run numba kernels on ``n`` threads inside the block (None: leave as is)."""
+    if n is None:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(n, before))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 # --------------------------------------------------------------------------- bodies without contacts
@@ -559,7 +576,16 @@ class CoupledModel:
         return force, torque
 
     def step(self, dt: float) -> None:
-        """Advance the coupled system by ``dt`` (s)."""
+        """Advance the coupled system by ``dt`` (s).
+
+        Grids under :data:`SERIAL_CELLS` cells run the step on one thread: their kernels are too
+        short to pay for starting threads (a 20 x 10 x 12 flume: 63 s for 70 steps with two
+        threads on this shared machine, 1 s with one).
+        """
+        with _threads(1 if self.grid.n_cells < SERIAL_CELLS else None):
+            self._step(dt)
+
+    def _step(self, dt: float) -> None:
         fluid = self.fluid
         u_n = (fluid.u_fcc.copy(), fluid.v_cfc.copy(), fluid.w_ccf.copy()) if self.force_model == "stress" else None
         fluid.predict(dt)
@@ -576,14 +602,8 @@ class CoupledModel:
             self._reset_state = (np.asarray(self.bodies.velocity).copy(), np.asarray(self.bodies.omega).copy())
             n_sub = self.substeps(dt)
             self.bodies.set_external(self.fluid_force, self.fluid_torque)
-            # a small DEM loses more to starting threads than it gains from them
-            threads = numba.get_num_threads()
-            if len(np.asarray(self.bodies.sphere_radius)) < SERIAL_DEM_SPHERES:
-                numba.set_num_threads(1)
-            try:
+            with _threads(1 if len(np.asarray(self.bodies.sphere_radius)) < SERIAL_DEM_SPHERES else None):
                 self.bodies.step(dt / n_sub, n_sub)
-            finally:
-                numba.set_num_threads(threads)
             self.last_substeps = n_sub
             self.solid = self._solid()
         self.time += dt
