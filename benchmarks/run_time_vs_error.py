@@ -91,7 +91,7 @@ BOX = """
 name = "stability_box"
 [domain]
 upper = [0.08, 0.08, 0.12]
-cell_size = 0.005
+cell_size = 0.005  # 16 x 16 x 24 cells, 5 cells per grain diameter
 [fluid]
 [grains]
 density = {rho_s}
@@ -173,7 +173,7 @@ def main() -> None:
         print(f"{n:5d} {steps:6d} {100 * err:8.2f} {wall:8.1f} {ratio:>9}", flush=True)
         prev = wall
 
-    end = 0.1
+    end = 0.3  # the grains land on the floor and on each other at about 0.1 s
     cfls = [0.1, 0.5, 1.0] if args.quick else [0.1, 0.3, 0.5, 0.7, 1.0]
     ratios = [1.2, 1.5, 2.65, 5.0] if args.quick else [1.2, 1.35, 1.5, 2.0, 2.65, 5.0]
     stiff = [1.0e3, 1.0e5] if args.quick else [1.0e3, 1.0e4, 1.0e5, 1.0e6]

@@ -4,14 +4,19 @@ One coupled step of length ``dt`` (the order is part of the method; METHOD.md, "
 
 1. Known at the start: the poses and velocities ``v^n, omega^n`` of the bodies, their solid
    fraction ``alpha^n`` with owners, and the fluid velocity ``u^n``.
-2. Fluid: transport of the water fraction, explicit prediction and pressure projection
-   (Eqs. (A.3.60), (A.4.1)) give ``u^p`` and ``P^{n+1}``. The pressure equation sees the fluid
-   mixture density (water/air) only; see *Density in the pressure equation* below.
+2. Fluid: transport of the water fraction and explicit prediction ``u^p`` (Eq. (A.3.60)) with
+   the pressure gradient of ``P^n`` (incremental form, Eq. (A.4.2)).
 3. Reset: rigid velocity ``u_s = v^n + omega^n x (x - x_G)`` (Eq. (A.3.61)) and the mass-weighted
-   mean ``u^{n+1} = (rho_s alpha u_s + rho_f (1 - alpha) u^p) / rho`` (Eq. (A.3.70)) with
-   ``rho_f`` the local water/air density; the fixed bed is reset to rest the same way.
+   mean ``u = (rho_s alpha u_s + rho_f (1 - alpha) u^p) / rho`` (Eq. (A.3.70)) with ``rho_f`` the
+   local water/air density; the fixed bed is reset to rest the same way.
 4. Fluid force and torque on each body over ``alpha^n`` (Eqs. (A.3.43), (A.3.56)), by default
    through the momentum the reset took from the fluid (:class:`CoupledModel`, Notes).
+   Then the pressure projection (Eq. (A.4.1)) gives ``u^{n+1}`` and ``P^{n+1}``. The thesis
+   resets after the projection; resetting the prediction instead keeps ``div u^{n+1} = 0``,
+   which the water-fraction transport needs to conserve water (a reset after the projection
+   lost 1.4 % of the water in 40 steps of grains falling into a closed box). The pressure
+   equation sees the fluid mixture density (water/air) only; see *Density in the pressure
+   equation* below.
 5. Bodies: ``n_sub`` DEM sub-steps of ``dt / n_sub`` with the fluid force and torque held,
    gravity and contacts evaluated every sub-step (Eqs. (A.3.45), (A.3.55)); ``n_sub`` is the
    smallest integer with ``dt / n_sub <= dem.stable_dt()`` (or ``time.dem_substeps``).
@@ -589,12 +594,14 @@ class CoupledModel:
         fluid = self.fluid
         u_n = (fluid.u_fcc.copy(), fluid.v_cfc.copy(), fluid.w_ccf.copy()) if self.force_model == "stress" else None
         fluid.predict(dt)
-        fluid.project(dt)
+        # the reset acts on the prediction, so that the projection leaves div u = 0 for the
+        # water-fraction transport (a reset after it would make the VOF lose water)
         u_p = self._reset_velocity()
+        if self.n_bodies and self.force_model == "exchange":
+            self.fluid_force, self.fluid_torque = self._exchange_force(u_p, dt)
+        fluid.project(dt)
         if self.n_bodies:
-            if self.force_model == "exchange":
-                self.fluid_force, self.fluid_torque = self._exchange_force(u_p, dt)
-            else:
+            if self.force_model == "stress":
                 assert u_n is not None
                 self.fluid_force, self.fluid_torque = self._stress_force(u_n)
             if not (np.all(np.isfinite(self.fluid_force)) and np.all(np.isfinite(self.fluid_torque))):
