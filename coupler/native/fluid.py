@@ -148,6 +148,8 @@ class FluidModel:
         self.steps = 0
         self.pressure_reports: list[PressureReport] = []
         self._phi_inner: FloatArray | None = None
+        # last phi of each solve kind ("inner" Heun stage, "final"): the next solve starts from it
+        self._phi_guess: dict[str, FloatArray] = {}
         self._problem_cache = None
         self._update_properties()
         if pressure_solver == "fft" and not self._uniform_density():
@@ -295,13 +297,21 @@ class FluidModel:
             return self.pressure_solver
         return "fft" if problem.uniform else "multigrid"
 
-    def _projection(self, u, v, w, dt: float, problem: PoissonProblem) -> FloatArray:
-        """Solve (A.4.1) for phi and correct ``u, v, w`` in place; returns phi (Pa)."""
+    def _projection(self, u, v, w, dt: float, problem: PoissonProblem, stage: str = "final") -> FloatArray:
+        """Solve (A.4.1) for phi and correct ``u, v, w`` in place; returns phi (Pa).
+
+        The iterative solvers start from the phi of the same ``stage`` of the previous step
+        (warm start; the answer is the same to the solver tolerance, in fewer iterations).
+        """
         rhs = divergence_ccc(self.grid, u, v, w) / dt
+        solver = self._solver_name(problem)
+        guess = self._phi_guess.get(stage)
+        guess = guess.copy() if guess is not None and solver != "fft" else None
         phi, report = solve_pressure(
-            self._solver_name(problem), problem, rhs, None, self.pressure_tolerance,
+            solver, problem, rhs, guess, self.pressure_tolerance,
             self.pressure_max_iterations, self.sor_omega,
         )
+        self._phi_guess[stage] = phi
         self.pressure_reports.append(report)
         grid = self.grid
         for axis, (vel, coeff) in enumerate(zip((u, v, w), (problem.cx, problem.cy, problem.cz), strict=True)):
@@ -350,7 +360,7 @@ class FluidModel:
         self._problem_cache = self._problem()
         self._phi_inner = None
         if self.time_integration == "rk2":
-            self._phi_inner = self._projection(u1, v1, w1, dt, self._problem_cache)
+            self._phi_inner = self._projection(u1, v1, w1, dt, self._problem_cache, "inner")
             self.boundaries.apply_to_velocity(self.grid, u1, v1, w1, t_new)
             fu, fv, fw = self.tendency(u1, v1, w1)
             u1 = 0.5 * (u0 + u1 + dt * fu)
@@ -474,6 +484,8 @@ class FluidModel:
             "p_ccc": self.p_ccc.copy(),
             "alpha_ccc": self.alpha_ccc.copy(),
             "nu_t_ccc": self.nu_t_ccc.copy(),
+            # warm starts of the pressure solves: a restored step then repeats bit for bit
+            "phi_guess": {stage: phi.copy() for stage, phi in self._phi_guess.items()},
         }
 
     def set_state(self, state: dict[str, object]) -> None:
@@ -482,4 +494,6 @@ class FluidModel:
         self.steps = int(state["steps"])
         for key in ("u_fcc", "v_cfc", "w_ccf", "p_ccc", "alpha_ccc", "nu_t_ccc"):
             setattr(self, key, np.array(state[key], dtype=np.float64))
+        guesses = state.get("phi_guess", {})
+        self._phi_guess = {stage: np.array(phi, dtype=np.float64) for stage, phi in guesses.items()}
         self._update_properties()

@@ -21,7 +21,7 @@ and the solution returned with zero mean.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -82,6 +82,9 @@ class PoissonProblem:
     periodic: np.ndarray
     dirichlet: np.ndarray
     uniform: bool = False
+    # multigrid hierarchy of this operator, built on the first multigrid solve and reused
+    # (the two solves of a Heun step share one operator)
+    hierarchy: object = field(default=None, repr=False, compare=False)
 
     @classmethod
     def from_density(
@@ -354,6 +357,10 @@ class _Multigrid:
             matrix = (matrix + shift * scipy.sparse.identity(matrix.shape[0], format="csc")).tocsc()
         # sparse LU (single-threaded SuperLU): dense BLAS threads stall on a busy machine
         self.bottom_factor = scipy.sparse.linalg.splu(matrix)
+        # work arrays per level (correction, residual), reused by every V-cycle
+        self._e = [np.empty(level.problem.shape) for level in self.levels]
+        self._r = [np.empty(level.problem.shape) for level in self.levels]
+        self._b = [np.empty(level.problem.shape) for level in self.levels]
 
     def _smooth(self, problem: PoissonProblem, phi: FloatArray, b: FloatArray, order: tuple[int, int]) -> None:
         args = (problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet)
@@ -362,17 +369,22 @@ class _Multigrid:
                 pk.sor_colour_sweep(phi, b, *args, 1.0, colour)
 
     def vcycle(self, level: int, b: FloatArray) -> FloatArray:
-        """Approximate solution of ``L e = b`` by one V-cycle from ``level``."""
+        """Approximate solution of ``L e = b`` by one V-cycle from ``level``.
+
+        The returned array is a work buffer of the hierarchy: it is overwritten by the next
+        V-cycle, so the caller must use it (or copy it) first.
+        """
         entry = self.levels[level]
         problem = entry.problem
         if level == len(self.levels) - 1:
             return self.bottom_factor.solve((-b).ravel()).reshape(b.shape)
-        e = np.zeros_like(b)
+        e = self._e[level]
+        e[...] = 0.0
         self._smooth(problem, e, b, (0, 1))
-        r = np.empty_like(b)
+        r = self._r[level]
         pk.residual(e, b, problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet, r)
         fx, fy, fz = entry.factors
-        rc = np.empty(self.levels[level + 1].problem.shape)
+        rc = self._b[level + 1]
         pk.restrict_sum(r, fx, fy, fz, rc)
         rc /= fx * fy * fz
         ec = self.vcycle(level + 1, rc)
@@ -399,7 +411,9 @@ def solve_multigrid_cg(
     if norm_b == 0.0:
         phi[...] = 0.0
         return phi, PressureReport("multigrid", 0, 0.0, time.perf_counter() - start)
-    mg = _Multigrid(problem)
+    if problem.hierarchy is None:
+        problem.hierarchy = _Multigrid(problem)
+    mg = problem.hierarchy
     args = (problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet)
     r = np.empty_like(b)
     # r = rhs - L phi ; for A = -L the residual of A phi = -rhs is -r: work with s = -r
@@ -408,22 +422,24 @@ def solve_multigrid_cg(
     if rel <= tolerance:
         return phi, PressureReport("multigrid", 0, float(rel), time.perf_counter() - start)
     s = -r
+    neg_res = np.empty_like(b)
 
     def precondition(res: FloatArray) -> FloatArray:
         # z ~ A^{-1} res = -(L^{-1} res) = L^{-1}(-res)
-        z = mg.vcycle(0, -res)
+        np.negative(res, out=neg_res)
+        z = mg.vcycle(0, neg_res)
         if problem.singular:
             z -= z.mean()
         return z
 
     z = precondition(s)
     p = z.copy()
-    sz = float(np.vdot(s, z))
+    sz = float(pk.dot(s, z))
     ap = np.empty_like(b)
     while True:
         pk.apply_laplacian(p, *args, ap)
         ap *= -1.0
-        alpha = sz / float(np.vdot(p, ap))
+        alpha = sz / float(pk.dot(p, ap))
         rel = float(np.sqrt(pk.cg_update(phi, s, p, ap, alpha))) / norm_b
         iterations += 1
         if rel <= tolerance:
@@ -438,7 +454,7 @@ def solve_multigrid_cg(
                 f"{max_iterations} iterations (reached {rel:.3g})"
             )
         z = precondition(s)
-        sz_new = float(np.vdot(s, z))
+        sz_new = float(pk.dot(s, z))
         beta = sz_new / sz
         sz = sz_new
         pk.cg_direction(p, z, beta)

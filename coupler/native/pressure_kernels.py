@@ -23,6 +23,7 @@ from numba import njit, prange
 __all__ = [
     "cg_update",
     "cg_direction",
+    "dot",
     "prolong_add",
     "prolong_add_reference",
     "restrict_sum",
@@ -297,3 +298,16 @@ def cg_direction(p, z, beta):
     z_f = z.reshape(-1)
     for n in range(p_f.size):
         p_f[n] = z_f[n] + beta * p_f[n]
+
+
+@njit(cache=True)
+def dot(a, b):
+    """``sum(a * b)`` over all entries (flat loop): the CG inner product. numpy's ``vdot`` goes
+    through BLAS, whose threads stall on a busy machine (8 ms for 1e5 entries measured here).
+    Reference: ``np.vdot(a, b)``."""
+    a_f = a.reshape(-1)
+    b_f = b.reshape(-1)
+    total = 0.0
+    for n in range(a_f.size):
+        total += a_f[n] * b_f[n]
+    return total

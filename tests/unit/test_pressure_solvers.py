@@ -154,3 +154,19 @@ def test_cg_vector_kernels_match_numpy() -> None:
     p_ref = z + 0.7 * p
     pk.cg_direction(p, z, 0.7)
     assert np.max(np.abs(p - p_ref)) <= 1e-15
+    assert abs(pk.dot(s, z) - np.vdot(s, z)) <= 1e-12 * np.sum(np.abs(s * z))
+
+
+def test_multigrid_warm_start_and_cached_hierarchy_match_cold_solve() -> None:
+    rng = np.random.default_rng(11)
+    grid = Grid((0.0, 0.0, 0.0), (12, 6, 10), (0.1, 0.1, 0.1))
+    rho = np.where(rng.random(grid.shape) < 0.5, 998.2, 1.204)
+    problem = PoissonProblem.from_density(grid, rho, (0, 0, 0, 0, 0, 1))
+    rhs = rng.standard_normal(grid.shape)
+    cold, report_cold = solve_pressure("multigrid", problem, rhs, tolerance=1e-10)
+    # the second solve reuses the hierarchy cached on the problem and starts near the answer
+    guess = cold + 1e-3 * rng.standard_normal(grid.shape)
+    warm, report_warm = solve_pressure("multigrid", problem, rhs, guess, tolerance=1e-10)
+    assert report_warm.iterations < report_cold.iterations
+    scale = np.max(np.abs(cold))
+    assert np.max(np.abs(warm - cold)) <= 1e-7 * scale
