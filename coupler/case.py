@@ -404,6 +404,7 @@ class Contact(_Model):
     friction: NonNegativeFloat = 0.5
     wall_friction: NonNegativeFloat | None = None
     rolling_friction: NonNegativeFloat = 0.0
+    tangential_cap: Literal["total", "spring"] = "total"
 
     @property
     def kt(self) -> float:
@@ -871,6 +872,8 @@ KEY_DOCS: dict[str, str] = {
     "contact.wall_friction": "grain-wall friction (default contact.friction)",
     "contact.rolling_friction": "rolling resistance mu_r, constant directional torque mu_r F_n R* (LIGGGHTS cdt); "
     "0 = the thesis model",
+    "contact.tangential_cap": "Coulomb cap on spring + dashpot (total) or on the spring only with the dashpot "
+    "dropped while sliding (spring, as LIGGGHTS 3.8)",
     "time.end": "s",
     "time.dt": "s; fixed fluid step (refused above the CFL/viscous limit); absent = adaptive",
     "time.cfl": "target Courant number of the adaptive step",

@@ -38,6 +38,10 @@ SMALL_POUR = [
     "output.vtk=false",
 ]
 
+#: The native side of a both-path comparison runs the LIGGGHTS 3.8 tangential law
+#: (Coulomb cap on the spring alone); the LIGGGHTS writer ignores the key.
+LIGGGHTS_LAW = ['contact.tangential_cap="spring"']
+
 
 def _velocities(out):
     with ResultsReader(out / "results.h5") as r:
@@ -116,7 +120,7 @@ def test_collision_pair_same_on_both_paths(tmp_path):
         # t_c/37 the two integrators' phase of the first overlap differs more (1.5%).
         case = load_case(CASES / "collision_pair.toml", overrides=[
             f"coupling.backend={backend}", "time.dem_dt=1e-5", "time.end=0.03", "output.interval=0.001",
-            "output.vtk=false"])
+            "output.vtk=false", *LIGGGHTS_LAW])
         run_case(case, tmp_path / backend)
         results[backend] = _velocities(tmp_path / backend)[1]
     e_l, e_n = (_restitution(results[b]) for b in ("external", "native"))
@@ -194,7 +198,8 @@ def test_settled_pour_contacts_balance_the_body_forces(small_pour):
 def _pour_heights(tmp_path, extra):
     heights = {}
     for backend in ("external", "native"):
-        case = load_case(CASES / "bed_pour.toml", overrides=[f"coupling.backend={backend}", *SMALL_POUR, *extra])
+        case = load_case(CASES / "bed_pour.toml", overrides=[f"coupling.backend={backend}", *SMALL_POUR, *LIGGGHTS_LAW,
+                                                                 *extra])
         run_case(case, tmp_path / backend)
         _, _, p = _velocities(tmp_path / backend)
         assert p.shape[1] == case.grains.count
@@ -212,14 +217,16 @@ def test_small_frictionless_pour_same_on_both_paths(tmp_path):
     assert abs(h_l / h_n - 1.0) < 0.05
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known: LIGGGHTS 3.8 'tangential history' compares only the spring force with mu |Fn| and adds "
-    "the dashpot uncapped while sticking; the native law (thesis A.3.104-A.3.115) caps spring + dashpot. "
-    "Measured on this machine: settled height 0.0828 m (LIGGGHTS) against 0.0742 m (native), 11.7% apart; "
-    "over seeds 7-11 LIGGGHTS is 5% higher on average",
-)
 def test_small_bed_pour_same_on_both_paths(small_pour, tmp_path):
+    """With the LIGGGHTS tangential law on the native side the frictional pours agree to 5%.
+
+    LIGGGHTS 3.8 ``tangential history`` compares only the spring force with mu |Fn| and
+    adds the dashpot uncapped while sticking (``contact.tangential_cap = "spring"``).
+    Measured settled heights LIGGGHTS / native (seeds 7-11): spring cap 0.0771/0.0790,
+    0.0815/0.0777, 0.0788/0.0791, 0.0811/0.0787, 0.0764/0.0801 m (-2.4%, +4.9%, -0.4%,
+    +3.0%, -4.6%); the native default (``"total"``, cap on spring + dashpot) gives 0.0731,
+    0.0757, 0.0766, 0.0723, 0.0781 m (LIGGGHTS +5.4%, +7.7%, +2.8%, +12.2%, -2.2%).
+    """
     _require_native()
     case, _, (_, _, p_l), _, _ = small_pour
     h_l = settled_height(p_l[-1])

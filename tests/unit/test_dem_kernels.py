@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from coupler.native.dem import Clump, ContactLaw, DemModel
@@ -36,8 +37,12 @@ def test_local_frame_is_the_thesis_frame_and_handles_vertical_normals():
         assert abs(np.linalg.det(basis) - 1.0) < 1e-15  # right-handed
 
 
-def reference_contact(n, delta, u, shear, m_eff, r_eff, dt, model, kn, kt, zeta, e_star, g_star, mu):
-    """Plain-vector Voigt / Hertz-Mindlin law (same equations as the kernel, written with numpy)."""
+def reference_contact(n, delta, u, shear, m_eff, r_eff, dt, model, kn, kt, zeta, e_star, g_star, mu, cap=0):
+    """Plain-vector Voigt / Hertz-Mindlin law (same equations as the kernel, written with numpy).
+
+    ``cap`` 0: Coulomb cap on spring + dashpot, spring kept consistent; 1: LIGGGHTS 3.8
+    ``tangential history`` (cap on the spring alone, no dashpot while sliding).
+    """
     n = np.asarray(n)
     u = np.asarray(u)
     un = u @ n
@@ -54,6 +59,12 @@ def reference_contact(n, delta, u, shear, m_eff, r_eff, dt, model, kn, kt, zeta,
         s *= np.linalg.norm(shear) / np.linalg.norm(s)
     ut = u - un * n
     s = s + ut * dt
+    if cap == 1:
+        spring = ktt * s
+        if np.linalg.norm(spring) > mu * abs(fn):
+            ratio = mu * abs(fn) / np.linalg.norm(spring)
+            return -(fn * n + spring * ratio), s * ratio
+        return -(fn * n + spring + ct * ut), s
     ft = ktt * s + ct * ut
     if np.linalg.norm(ft) > mu * abs(fn):
         ft *= mu * abs(fn) / np.linalg.norm(ft)
@@ -61,8 +72,11 @@ def reference_contact(n, delta, u, shear, m_eff, r_eff, dt, model, kn, kt, zeta,
     return -(fn * n + ft), s
 
 
-def test_contact_force_matches_reference():
+@pytest.mark.parametrize("cap", [0, 1])
+def test_contact_force_matches_reference(cap):
     rng = np.random.default_rng(2)
+    n_slide = 0
+    n_stick = 0
     for trial in range(200):
         n = rng.normal(size=3)
         if trial % 10 == 0:
@@ -74,13 +88,51 @@ def test_contact_force_matches_reference():
                 rng.random())
         delta, m_eff, r_eff, dt, model, kn, kt, zeta, e_star, g_star, mu = args
         got_shear = shear.copy()
-        f = contact_force(*n, delta, *u, got_shear, m_eff, r_eff, dt, model, kn, kt, zeta, e_star, g_star, mu)
+        f = contact_force(*n, delta, *u, got_shear, m_eff, r_eff, dt, model, kn, kt, zeta, e_star, g_star, mu,
+                          cap)
         ref_f, ref_s = reference_contact(n, delta, u, shear, m_eff, r_eff, dt, model, kn, kt, zeta, e_star,
-                                         g_star, mu)
+                                         g_star, mu, cap)
+        f_n = -(np.asarray(f) @ n)
+        f_t = np.linalg.norm(np.asarray(f) + f_n * n)
+        if f_t > mu * abs(f_n) * (1 + 1e-9):
+            n_stick += 1  # only the spring variant can exceed mu |F_n| (spring + dashpot, uncapped)
+            assert cap == 1
+        elif abs(f_t - mu * abs(f_n)) <= 1e-9 * abs(f_n):
+            n_slide += 1
         scale = np.linalg.norm(ref_f) + 1e-30
         np.testing.assert_allclose(f, ref_f, rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(got_shear, ref_s, rtol=0, atol=1e-12 * (np.linalg.norm(ref_s) + 1e-30))
         assert abs(got_shear @ n) < 1e-12 * (np.linalg.norm(got_shear) + 1e-30)
+    assert n_slide > 20  # both regimes are exercised
+    if cap == 1:
+        assert n_stick > 5
+
+
+def test_spring_cap_is_the_liggghts_law():
+    """Hand case: Hooke, sliding with the spring over the cap -> mu Fn along the spring, no dashpot."""
+    n = np.array([0.0, 0.0, 1.0])
+    kn, kt, zeta, mu, delta, m_eff = 1e5, 5e4, 0.3, 0.2, 1e-4, 0.1
+    shear = np.array([1e-3, 0.0, 0.0])  # spring 50 N > mu kn delta = 2 N
+    u = np.array([0.0, 0.0, 0.0])
+    for cap, expected_tx in ((0, -2.0), (1, -2.0)):
+        s = shear.copy()
+        f = contact_force(*n, delta, *u, s, m_eff, 0.0, 1e-5, 0, kn, kt, zeta, 0.0, 0.0, mu, cap)
+        np.testing.assert_allclose(f, [expected_tx, 0.0, -kn * delta], rtol=1e-13, atol=0)
+        np.testing.assert_allclose(s, [2.0 / kt, 0.0, 0.0], rtol=1e-13, atol=0)
+    # sliding at 0.1 m/s along x: total cap rescales spring + dashpot, spring cap ignores the dashpot
+    u = np.array([0.1, 0.0, 0.0])
+    ct = 2 * zeta * math.sqrt(kt * m_eff)
+    for cap, expected_s in ((0, (2.0 - ct * 0.1) / kt), (1, 2.0 / kt)):
+        s = shear.copy()
+        f = contact_force(*n, delta, *u, s, m_eff, 0.0, 1e-5, 0, kn, kt, zeta, 0.0, 0.0, mu, cap)
+        np.testing.assert_allclose(f, [-2.0, 0.0, -kn * delta], rtol=1e-13, atol=0)
+        np.testing.assert_allclose(s, [expected_s, 0.0, 0.0], rtol=1e-12, atol=0)
+    # sticking (spring under the cap): the spring variant adds the dashpot uncapped
+    s = np.array([1e-5, 0.0, 0.0])
+    f = contact_force(*n, delta, *u, s, m_eff, 0.0, 1e-5, 0, kn, kt, zeta, 0.0, 0.0, mu, 1)
+    s_new = 1e-5 + 0.1 * 1e-5
+    np.testing.assert_allclose(f, [-(kt * s_new + ct * 0.1), 0.0, -kn * delta], rtol=1e-13, atol=0)
+    assert abs(f[0]) > mu * kn * delta  # exceeds mu |Fn|: the LIGGGHTS law caps the spring only
 
 
 def test_free_rotation_matches_euler_equations():
@@ -143,9 +195,10 @@ def test_body_forces_match_brute_force():
     walls = Walls()
     walls.add_plane("z_min", (0, 0, 0), (0, 0, 1), 0.3)
     walls.add_plane("x_max", (0.16, 0, 0), (-1, 0, 0), 0.3)
-    for model_name in ("hooke", "hertz"):
+    for model_name, cap_name in (("hooke", "total"), ("hertz", "total"), ("hooke", "spring"),
+                                 ("hertz", "spring")):
         law = ContactLaw(model=model_name, kn=1e4, kt=8e3, youngs_modulus=1e7, restitution=0.4, friction=0.4,
-                         wall_friction=0.3)
+                         wall_friction=0.3, tangential_cap=cap_name)
         m = DemModel([clump], np.zeros(n, int), pos, q, v, w, law, walls=walls, gravity=(0, 0, 0),
                      domain_lower=(0, 0, 0), domain_upper=(0.16, 0.11, 0.1), fixed_centres=fixed,
                      fixed_radii=np.full(30, 0.006), overlap_tolerance=10.0)
@@ -181,7 +234,7 @@ def test_body_forces_match_brute_force():
                 else:
                     m_eff = m.mass[bi]
                 f, _ = reference_contact(nrm, delta, u, np.zeros(3), m_eff, allr[i] * allr[j] / (allr[i] + allr[j]),
-                                         0.0, code, kn, kt, damping, e_star, g_star, law.friction)
+                                         0.0, code, kn, kt, damping, e_star, g_star, law.friction, law.cap_code)
                 force[bi] += f
                 torque[bi] += np.cross(arm_i, f)
                 if bj >= 0:
@@ -194,7 +247,7 @@ def test_body_forces_match_brute_force():
                     continue
                 arm = allc[i] - m.position[bi] - (allr[i] - delta / 2) * wn
                 f, _ = reference_contact(-wn, delta, point_velocity(bi, arm), np.zeros(3), m.mass[bi], allr[i], 0.0,
-                                         code, kn, kt, damping, e_star, g_star, mu)
+                                         code, kn, kt, damping, e_star, g_star, mu, law.cap_code)
                 force[bi] += f
                 torque[bi] += np.cross(arm, f)
         assert np.count_nonzero(np.linalg.norm(force, axis=1)) > 20

@@ -15,10 +15,14 @@ from dataclasses import dataclass
 
 from coupler.errors import CaseError
 
-__all__ = ["ContactLaw", "MODELS", "damping_ratio", "contact_duration_hooke", "contact_duration_hertz"]
+__all__ = ["ContactLaw", "MODELS", "TANGENTIAL_CAPS", "damping_ratio", "contact_duration_hooke",
+           "contact_duration_hertz"]
 
 #: Contact models and their kernel codes.
 MODELS = {"hooke": 0, "hertz": 1}
+
+#: Coulomb cap variants and their kernel codes (see ``contact_kernels.contact_force``).
+TANGENTIAL_CAPS = {"total": 0, "spring": 1}
 
 
 def damping_ratio(restitution: float) -> float:
@@ -57,8 +61,11 @@ class ContactLaw:
         Coulomb coefficients between grains and against walls.
     rolling_friction : float
         Rolling resistance coefficient mu_r (constant directional torque ``mu_r F_n R*``);
-        0 is the thesis model. Not a case key yet: ``case.contact.rolling_friction`` is
-        used when the case model has it.
+        0 is the thesis model (case key ``contact.rolling_friction``).
+    tangential_cap : str
+        ``total``: the Coulomb cap acts on spring + dashpot (LAMMPS style, the default);
+        ``spring``: on the spring alone, the dashpot dropped while sliding (LIGGGHTS 3.8
+        ``tangential history``).
     """
 
     model: str = "hooke"
@@ -70,10 +77,14 @@ class ContactLaw:
     friction: float = 0.5
     wall_friction: float = 0.5
     rolling_friction: float = 0.0
+    tangential_cap: str = "total"
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise CaseError(f"contact.model: '{self.model}' is not one of {sorted(MODELS)}")
+        if self.tangential_cap not in TANGENTIAL_CAPS:
+            raise CaseError(f"contact.tangential_cap: '{self.tangential_cap}' is not one of "
+                            f"{sorted(TANGENTIAL_CAPS)}")
         for name in ("kn", "kt", "youngs_modulus"):
             value = getattr(self, name)
             if not value > 0.0:
@@ -91,11 +102,17 @@ class ContactLaw:
         return cls(model=contact.model, kn=contact.normal_stiffness, kt=contact.kt,
                    youngs_modulus=contact.youngs_modulus, poisson_ratio=contact.poisson_ratio,
                    restitution=contact.restitution, friction=contact.friction,
-                   wall_friction=contact.mu_wall, rolling_friction=rolling_friction)
+                   wall_friction=contact.mu_wall, rolling_friction=rolling_friction,
+                   tangential_cap=str(getattr(contact, "tangential_cap", "total")))
 
     @property
     def code(self) -> int:
         return MODELS[self.model]
+
+    @property
+    def cap_code(self) -> int:
+        """Kernel code of :attr:`tangential_cap` (0 total, 1 spring)."""
+        return TANGENTIAL_CAPS[self.tangential_cap]
 
     @property
     def e_star(self) -> float:

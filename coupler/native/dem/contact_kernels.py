@@ -75,7 +75,7 @@ def local_frame(nx, ny, nz):  # pragma: no cover - numba
 
 @njit(cache=True)
 def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
-                  model, kn, kt, damping, e_star, g_star, mu):  # pragma: no cover - numba
+                  model, kn, kt, damping, e_star, g_star, mu, cap=0):  # pragma: no cover - numba
     """Voigt / Hertz-Mindlin force on sphere i of one contact; updates ``shear`` in place.
 
     Parameters
@@ -104,6 +104,13 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
         Hertz effective Young's and shear moduli, Pa.
     mu : float
         Coulomb friction coefficient.
+    cap : int
+        Coulomb cap. 0 (``tangential_cap = "total"``): ``|k_t s + c_t u_t| <= mu |F_n|``,
+        the spring rescaled so that spring + dashpot equals the capped force (LAMMPS
+        ``granular``). 1 (``"spring"``, LIGGGHTS 3.8 ``tangential history``): only the
+        spring force ``k_t |s|`` is compared with ``mu |F_n|``; above it the force is
+        ``mu |F_n|`` along the spring, ``s`` is rescaled to ``mu |F_n| / k_t`` and the
+        dashpot is dropped; below it the force is spring + dashpot, uncapped.
 
     Returns
     -------
@@ -137,10 +144,30 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
     u_zeta = ux * zx + uy * zy + uz * zz
     s_eta += u_eta * dt  # A.3.107 / A.3.113 increments
     s_zeta += u_zeta * dt
+    fmax = mu * abs(f_xi)
+    if cap == 1:
+        # LIGGGHTS 3.8 tangential history: cap the spring alone, no dashpot while sliding
+        f_eta = ktt * s_eta
+        f_zeta = ktt * s_zeta
+        fs = np.sqrt(f_eta * f_eta + f_zeta * f_zeta)
+        if fs > fmax:
+            r = fmax / fs
+            f_eta *= r
+            f_zeta *= r
+            s_eta *= r
+            s_zeta *= r
+        else:
+            f_eta += ct * u_eta
+            f_zeta += ct * u_zeta
+        shear[0] = s_eta * ex + s_zeta * zx
+        shear[1] = s_eta * ey + s_zeta * zy
+        shear[2] = s_eta * ez + s_zeta * zz
+        return (-(f_xi * nx + f_eta * ex + f_zeta * zx),
+                -(f_xi * ny + f_eta * ey + f_zeta * zy),
+                -(f_xi * nz + f_eta * ez + f_zeta * zz))
     f_eta = ktt * s_eta + ct * u_eta
     f_zeta = ktt * s_zeta + ct * u_zeta
     ft = np.sqrt(f_eta * f_eta + f_zeta * f_zeta)
-    fmax = mu * abs(f_xi)
     if ft > fmax:
         # Coulomb slider: cap, and keep the spring consistent with the capped force
         r = fmax / ft
@@ -195,7 +222,7 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
                        position, velocity, omega, mass, active,
                        row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
                        box_length, periodic, dt,
-                       model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll):
+                       model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll, cap=0):
     """Forces of all listed sphere pairs (moving-moving and moving-fixed).
 
     Parameters
@@ -234,6 +261,8 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
         Principal moments (for the rolling-resistance cap).
     mu_roll : float
         Rolling friction coefficient (0: off, the thesis model), see :func:`rolling_torque`.
+    cap : int
+        Coulomb cap variant (0 total, 1 spring), see :func:`contact_force`.
     """
     for i in prange(n_moving):
         bi = sphere_body[i]
@@ -287,7 +316,7 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
                 i_eff = inertia[bi].min()
             r_eff = ri * rj / rsum
             fx, fy, fz = contact_force(nx, ny, nz, delta, ux, uy, uz, shear[k], m_eff, r_eff, dt,
-                                       model, kn, kt, damping, e_star, g_star, mu)
+                                       model, kn, kt, damping, e_star, g_star, mu, cap)
             pair_force[k, 0] = fx
             pair_force[k, 1] = fy
             pair_force[k, 2] = fz
@@ -310,7 +339,7 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                        row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
                        wall_point, wall_normal, wall_mu, wall_shear, wall_force, dt,
                        model, kn, kt, damping, e_star, g_star,
-                       body_force, body_torque, inertia, mu_roll):
+                       body_force, body_torque, inertia, mu_roll, cap=0):
     """Sum pair forces per body and add the sphere-wall contacts (one thread per body).
 
     Parameters
@@ -331,6 +360,8 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
         Output: contact force (N) and torque about the centre of mass (N m), world frame.
     inertia, mu_roll
         Principal moments (kg m^2) and rolling friction, see :func:`sphere_pair_forces`.
+    cap : int
+        Coulomb cap variant (0 total, 1 spring), see :func:`contact_force`.
 
     Notes
     -----
@@ -398,7 +429,7 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                     uy = velocity[b, 1] + omega[b, 2] * ax - omega[b, 0] * az
                     uz = velocity[b, 2] + omega[b, 0] * ay - omega[b, 1] * ax
                     wx, wy, wz = contact_force(nx, ny, nz, delta, ux, uy, uz, wall_shear[s, w], mass[b], rs,
-                                               dt, model, kn, kt, damping, e_star, g_star, wall_mu[w])
+                                               dt, model, kn, kt, damping, e_star, g_star, wall_mu[w], cap)
                     wall_force[s, w, 0] = wx
                     wall_force[s, w, 1] = wy
                     wall_force[s, w, 2] = wz

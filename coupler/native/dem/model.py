@@ -294,7 +294,7 @@ class DemModel:
             row_start, neighbour, shear, pair_force, pair_arm, in_contact, rev_start, rev_pair,
             self.walls.point, self.walls.normal, self.walls.friction, self._wall_shear, self._wall_force,
             self.box_length, self.periodic, dt, *self.law.kernel_args(), self.law.friction,
-            self._body_force, self._body_torque, self._inertia, self.law.rolling_friction)
+            self._body_force, self._body_torque, self._inertia, self.law.rolling_friction, self.law.cap_code)
 
     def _check_inside(self, tolerance: float) -> None:
         s = self.n_spheres
@@ -404,7 +404,7 @@ class DemModel:
             self.lower, self.cell_size, self.n_cells, self.box_length, self.periodic, self.skin,
             self.sort == "bitonic", self.walls.exit_axis, self.walls.exit_side, self.walls.exit_coordinate,
             *self.law.kernel_args(), self.law.friction, self._velocity_predicted, self._omega_predicted,
-            self.law.rolling_friction)
+            self.law.rolling_friction, self.law.cap_code)
         return out
 
     # ------------------------------------------------------------------ state (read-only views)

@@ -75,17 +75,22 @@ def compute_forces(body_sphere_start, sphere_position, sphere_radius, sphere_bod
                    reverse_start, reverse_pair,
                    wall_point, wall_normal, wall_mu, wall_shear, wall_force,
                    box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu,
-                   body_force, body_torque, inertia, mu_roll):
-    """Contact forces and torques on all bodies (pairs, then per-body gather with walls)."""
+                   body_force, body_torque, inertia, mu_roll, cap):
+    """Contact forces and torques on all bodies (pairs, then per-body gather with walls).
+
+    ``cap`` is the Coulomb cap variant (0 total, 1 spring), see
+    :func:`coupler.native.dem.contact_kernels.contact_force`.
+    """
     sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
                        position, velocity, omega, mass, active,
                        row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
-                       box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll)
+                       box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll,
+                       cap)
     gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                        position, velocity, omega, mass, active,
                        row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
                        wall_point, wall_normal, wall_mu, wall_shear, wall_force, dt,
-                       model, kn, kt, damping, e_star, g_star, body_force, body_torque, inertia, mu_roll)
+                       model, kn, kt, damping, e_star, g_star, body_force, body_torque, inertia, mu_roll, cap)
 
 
 @njit(cache=True)
@@ -98,7 +103,7 @@ def advance(n_steps, dt, time,
             wall_point, wall_normal, wall_mu, wall_shear, wall_force,
             grid_lower, cell_size, n_cells, box_length, periodic, skin, use_bitonic,
             exit_axis, exit_side, exit_coordinate,
-            model, kn, kt, damping, e_star, g_star, mu, velocity_predicted, omega_predicted, mu_roll):
+            model, kn, kt, damping, e_star, g_star, mu, velocity_predicted, omega_predicted, mu_roll, cap):
     """Advance the clumps by ``n_steps`` steps of ``dt`` (s) from ``time`` (s); see module notes.
 
     Arrays are updated in place. ``body_force``/``body_torque`` must hold the contact
@@ -163,7 +168,7 @@ def advance(n_steps, dt, time,
                        reverse_start, reverse_pair,
                        wall_point, wall_normal, wall_mu, wall_shear, wall_force,
                        box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu,
-                       body_force, body_torque, inertia, mu_roll)
+                       body_force, body_torque, inertia, mu_roll, cap)
         for b in range(n_bodies):
             for c in range(3):
                 total_force[b, c] = body_force[b, c] + external_force[b, c]
