@@ -137,7 +137,7 @@ def stability_run(cfl: float, ratio: float, kn: float, end: float, probe: bool) 
             return "failed", str(exc)[:80]
     if not summary["max_speed"] <= bound:
         return "failed", f"grain speed {summary['max_speed']:.3g} m/s > {bound:.3g} m/s"
-    return "bounded", f"max grain speed {summary['max_speed']:.3g} m/s, {summary['steps']} steps"
+    return "bounded", f"final grain speed {summary['max_speed']:.3g} m/s, {summary['steps']} steps"
 
 
 def _probe(case, bound: float) -> str:
