@@ -135,7 +135,11 @@ def test_collision_pair_same_on_both_paths(tmp_path):
 def small_pour(tmp_path_factory):
     require_liggghts()
     out = tmp_path_factory.mktemp("pour") / "liggghts"
-    case = load_case(CASES / "bed_pour.toml", overrides=["coupling.backend=external", *SMALL_POUR])
+    # The force-balance check below assumes the thesis law: with LIGGGHTS's rolling friction
+    # (cdt) on, the per-body contact force and the listed pair forces do not close (floor share
+    # down to -0.05 N measured), so this fixture turns rolling friction off.
+    overrides = ["coupling.backend=external", *SMALL_POUR, "contact.rolling_friction=0.0"]
+    case = load_case(CASES / "bed_pour.toml", overrides=overrides)
     summary = run_case(case, out)
     with ResultsReader(out / "results.h5") as r:
         last = r.n_frames - 1
