@@ -18,8 +18,15 @@ SHIPPED = sorted(CASES.glob("*.toml"))
 
 def test_cases_are_shipped():
     names = {p.stem for p in SHIPPED}
-    for expected in ("collision_pair", "bed_pour", "dam_break", "open_channel", "channel_flow", "settling_sphere",
-                     "gravel_flume"):
+    for expected in (
+        "collision_pair",
+        "bed_pour",
+        "dam_break",
+        "open_channel",
+        "channel_flow",
+        "settling_sphere",
+        "gravel_flume",
+    ):
         assert expected in names
 
 
@@ -75,7 +82,9 @@ def test_unknown_key_lists_allowed_keys():
 
 
 def test_overrides_are_validated_like_the_file():
-    case = load_case(CASES / "bed_pour.toml", ["grains.count=200", "contact.friction=0.3", "grains.classes[1].diameter=0.055"])
+    case = load_case(
+        CASES / "bed_pour.toml", ["grains.count=200", "contact.friction=0.3", "grains.classes[1].diameter=0.055"]
+    )
     assert case.grains.count == 200
     assert case.contact.friction == 0.3
     assert case.grains.classes[1].diameter == 0.055
@@ -109,14 +118,21 @@ def test_scene_rules_are_enforced():
     with pytest.raises(CaseError, match="not a whole number of cells"):
         loads_case(base.replace("cell_size = 0.005", "cell_size = 0.007"))
     with pytest.raises(CaseError, match="inflow needs exactly one of"):
-        loads_case(base.replace('x_min = { type = "periodic" }', 'x_min = { type = "inflow" }').replace(
-            'x_max = { type = "periodic" }', 'x_max = { type = "outflow" }'))
+        loads_case(
+            base.replace('x_min = { type = "periodic" }', 'x_min = { type = "inflow" }').replace(
+                'x_max = { type = "periodic" }', 'x_max = { type = "outflow" }'
+            )
+        )
 
 
 def test_hydrograph_interpolates():
-    text = (CASES / "open_channel.toml").read_text().replace(
-        'x_min = { type = "inflow", velocity = 1.4, depth = 0.1 }',
-        'x_min = { type = "inflow", hydrograph = [[0.0, 0.01], [10.0, 0.03]], depth = 0.1 }',
+    text = (
+        (CASES / "open_channel.toml")
+        .read_text()
+        .replace(
+            'x_min = { type = "inflow", velocity = 1.4, depth = 0.1 }',
+            'x_min = { type = "inflow", hydrograph = [[0.0, 0.01], [10.0, 0.03]], depth = 0.1 }',
+        )
     )
     face = loads_case(text).boundaries.x_min
     assert face.discharge_at(5.0) == pytest.approx(0.02, rel=1e-12)

@@ -92,7 +92,8 @@ def test_killed_writer_leaves_a_readable_file(tmp_path):
                           fluid=FluidMeta(np.arange(16.), np.arange(8.), np.arange(8.), ["pressure"]), contacts=True)
         k = 0
         while True:
-            w.write_frame(float(k), position=np.full((50, 3), k), contacts=(np.zeros((5, 2)), np.ones((5, 3)), np.ones((5, 3))))
+            pairs = (np.zeros((5, 2)), np.ones((5, 3)), np.ones((5, 3)))
+            w.write_frame(float(k), position=np.full((50, 3), k), contacts=pairs)
             w.write_fluid(float(k), {{"pressure": np.full((16, 8, 8), float(k))}})
             k += 1
             open({str(progress)!r}, "w").write(str(k))
@@ -123,7 +124,9 @@ def test_vtk_files_open_in_vtk(tmp_path):
     pv = pytest.importorskip("pyvista")
     rng = np.random.default_rng(1)
     centres = rng.random((7, 3))
-    write_spheres_vtp(tmp_path / "s.vtp", centres, np.full(7, 0.01), {"velocity": rng.random((7, 3)), "body": np.arange(7)})
+    write_spheres_vtp(
+        tmp_path / "s.vtp", centres, np.full(7, 0.01), {"velocity": rng.random((7, 3)), "body": np.arange(7)}
+    )
     mesh = pv.read(tmp_path / "s.vtp")
     np.testing.assert_allclose(mesh.points, centres, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(mesh.point_data["body"], np.arange(7))

@@ -51,6 +51,6 @@ def test_scene_picks_the_engine(name, target):
 
 
 def test_external_coupled_scene_is_refused_with_reason():
-    case = load_case(CASES / "settling_sphere.toml", ["coupling.backend=\"external\""])
+    case = load_case(CASES / "settling_sphere.toml", ['coupling.backend="external"'])
     with pytest.raises(CouplerError, match="external backend does not yet run coupled"):
         engine_for(case)
