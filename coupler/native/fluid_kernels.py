@@ -288,11 +288,11 @@ def smagorinsky_viscosity_reference(up, vp, wp, dx, dy, dz, length_squared):
     return length_squared * np.sqrt(2.0 * (s11**2 + s22**2 + s33**2 + 2.0 * (s12sq + s13sq + s23sq)))
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _face_fluxes(ap, u, v, w, limiter, low_x, low_y, low_z, anti_x, anti_y, anti_z, interior):
     """Low-order (upwind) and antidiffusive (limited high order minus upwind) face fluxes (m/s)."""
     nx, ny, nz = ap.shape[0] - 4, ap.shape[1] - 4, ap.shape[2] - 4
-    for i in range(nx + 1):
+    for i in prange(nx + 1):
         for j in range(ny):
             for k in range(nz):
                 I, J, K = i + 2, j + 2, k + 2
@@ -301,7 +301,7 @@ def _face_fluxes(ap, u, v, w, limiter, low_x, low_y, low_z, anti_x, anti_y, anti
                 high = _upwinded(ap[I - 2, J, K], ap[I - 1, J, K], ap[I, J, K], ap[I + 1, J, K], vel, limiter)
                 low_x[i, j, k] = vel * up_value
                 anti_x[i, j, k] = vel * (high - up_value) if (interior[0] or 0 < i < nx) else 0.0
-    for i in range(nx):
+    for i in prange(nx):
         for j in range(ny + 1):
             for k in range(nz):
                 I, J, K = i + 2, j + 2, k + 2
@@ -310,7 +310,7 @@ def _face_fluxes(ap, u, v, w, limiter, low_x, low_y, low_z, anti_x, anti_y, anti
                 high = _upwinded(ap[I, J - 2, K], ap[I, J - 1, K], ap[I, J, K], ap[I, J + 1, K], vel, limiter)
                 low_y[i, j, k] = vel * up_value
                 anti_y[i, j, k] = vel * (high - up_value) if (interior[1] or 0 < j < ny) else 0.0
-    for i in range(nx):
+    for i in prange(nx):
         for j in range(ny):
             for k in range(nz + 1):
                 I, J, K = i + 2, j + 2, k + 2
@@ -321,7 +321,7 @@ def _face_fluxes(ap, u, v, w, limiter, low_x, low_y, low_z, anti_x, anti_y, anti
                 anti_z[i, j, k] = vel * (high - up_value) if (interior[2] or 0 < k < nz) else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def vof_fct_update(ap, u, v, w, dt, dx, dy, dz, limiter, periodic, out):
     """Bounded, conservative volume-fraction transport: flux-corrected transport (Zalesak 1979).
 
@@ -360,7 +360,7 @@ def vof_fct_update(ap, u, v, w, dt, dx, dy, dz, limiter, periodic, out):
     anti_z = np.empty((nx, ny, nz + 1))
     _face_fluxes(ap, u, v, w, limiter, low_x, low_y, low_z, anti_x, anti_y, anti_z, periodic)
     td = np.empty((nx, ny, nz))
-    for i in range(nx):
+    for i in prange(nx):
         for j in range(ny):
             for k in range(nz):
                 dilatation = (
@@ -375,7 +375,7 @@ def vof_fct_update(ap, u, v, w, dt, dx, dy, dz, limiter, periodic, out):
                 )
     r_plus = np.empty((nx, ny, nz))
     r_minus = np.empty((nx, ny, nz))
-    for i in range(nx):
+    for i in prange(nx):
         for j in range(ny):
             for k in range(nz):
                 I, J, K = i + 2, j + 2, k + 2
@@ -420,7 +420,7 @@ def vof_fct_update(ap, u, v, w, dt, dx, dy, dz, limiter, periodic, out):
     _limit_axis(anti_x, r_plus, r_minus, 0, periodic[0])
     _limit_axis(anti_y, r_plus, r_minus, 1, periodic[1])
     _limit_axis(anti_z, r_plus, r_minus, 2, periodic[2])
-    for i in range(nx):
+    for i in prange(nx):
         for j in range(ny):
             for k in range(nz):
                 out[i, j, k] = td[i, j, k] - dt * (

@@ -274,6 +274,10 @@ def solve_sor(
     args = (problem.cx, problem.cy, problem.cz, problem.periodic, problem.dirichlet)
     iterations = 0
     rel = np.sqrt(pk.residual(phi, b, *args, r)) / norm_b
+    if rel > 1.0:
+        # a warm start worse than zero: start from zero (see solve_multigrid_cg)
+        phi[...] = 0.0
+        rel = 1.0
     while rel > tolerance:
         if iterations >= max_iterations:
             raise CouplerError(
@@ -418,6 +422,11 @@ def solve_multigrid_cg(
     r = np.empty_like(b)
     # r = rhs - L phi ; for A = -L the residual of A phi = -rhs is -r: work with s = -r
     rel = np.sqrt(pk.residual(phi, b, *args, r)) / norm_b
+    if rel > 1.0:
+        # a warm start worse than zero (e.g. a right side that fell to round-off): the relative
+        # residual could then not be reached from it; start from zero
+        phi[...] = 0.0
+        rel = np.sqrt(pk.residual(phi, b, *args, r)) / norm_b
     iterations = 0
     if rel <= tolerance:
         return phi, PressureReport("multigrid", 0, float(rel), time.perf_counter() - start)
