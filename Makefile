@@ -3,7 +3,7 @@ PYTHON ?= python3
 PIP := $(PYTHON) -m pip
 DEMO_OUT ?= runs/demo
 # `make demo` runs a short window of the gravel flume; `make demo FULL=1` runs the whole case.
-DEMO_SET := $(if $(FULL),,--set time.end=0.5 --set output.interval=0.05)
+DEMO_SET := $(if $(FULL),,--set time.end=0.2 --set output.interval=0.02)
 
 .PHONY: install setup demo test test-fast bench lint
 
