@@ -22,6 +22,7 @@ from coupler.errors import CouplerError
 from coupler.native.fluid import FluidModel
 from coupler.native.free_surface import box_fraction_ccc
 from coupler.native.grid import Grid
+from coupler.native.threads import limited_threads, threads_for_cells
 from coupler.results import FluidMeta, PvdSeries, ResultsWriter, write_rectilinear_vtr
 
 __all__ = ["run_fluid", "bed_solid_fraction", "sphere_solid_fraction", "BED_DENSITY"]
@@ -163,7 +164,8 @@ def run_fluid(case: Any, out_dir: str | Path) -> dict[str, Any]:
                 dt = limit if case.time.max_dt is None else min(limit, case.time.max_dt)
             target = min(next_output, end)
             dt = min(dt, target - model.time)
-            model.step(dt)
+            with limited_threads(threads_for_cells(grid.n_cells)):
+                model.step(dt)
             for report in model.pressure_reports:
                 iterations.append(report.iterations)
                 residual_max = max(residual_max, report.residual)

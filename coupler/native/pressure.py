@@ -32,6 +32,7 @@ import scipy.sparse.linalg
 from coupler.errors import CouplerError
 from coupler.native import pressure_kernels as pk
 from coupler.native.grid import Grid
+from coupler.native.threads import limited_threads, threads_for_cells
 
 __all__ = [
     "PoissonProblem",
@@ -548,7 +549,21 @@ def solve_pressure(
     max_iterations: int = 10000,
     omega: float | None = None,
 ) -> tuple[FloatArray, PressureReport]:
-    """Dispatch to one of :data:`PRESSURE_SOLVERS`."""
+    """Dispatch to one of :data:`PRESSURE_SOLVERS` (one thread on small grids, see
+    :mod:`coupler.native.threads`)."""
+    with limited_threads(threads_for_cells(int(np.prod(problem.shape)))):
+        return _dispatch(solver, problem, rhs, phi, tolerance, max_iterations, omega)
+
+
+def _dispatch(
+    solver: str,
+    problem: PoissonProblem,
+    rhs: FloatArray,
+    phi: FloatArray | None,
+    tolerance: float,
+    max_iterations: int,
+    omega: float | None,
+) -> tuple[FloatArray, PressureReport]:
     if solver == "sor":
         return solve_sor(problem, rhs, phi, tolerance, max_iterations, omega)
     if solver == "multigrid":

@@ -59,15 +59,13 @@ with the ratio found (benchmarks/run_time_vs_error.py maps it).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time as _time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -82,6 +80,7 @@ from coupler.native.solid import (
     rigid_velocity,
     solid_fraction,
 )
+from coupler.native.threads import SERIAL_CELLS, SERIAL_DEM_SPHERES, limited_threads
 
 __all__ = [
     "FAST_GRAIN_SPEED",
@@ -98,10 +97,6 @@ FloatArray = npt.NDArray[np.float64]
 MIN_DENSITY_RATIO = 1.5
 #: Speed (m/s) above which a grain counts as moving in the progress line (the thesis's 0.3 m/s).
 FAST_GRAIN_SPEED = 0.3
-#: Below this many spheres the DEM sub-steps run on one thread (thread start-up dominates).
-SERIAL_DEM_SPHERES = 4096
-#: Below this many cells a coupled step runs on one thread.
-SERIAL_CELLS = 65536
 #: Sub-samples per axis of the solid fraction (error in coupler.native.solid.solid_fraction).
 SOLID_SUBSAMPLES = 4
 
@@ -138,20 +133,6 @@ def check_density_ratio(case: Any) -> float:
             f"{MIN_DENSITY_RATIO} (explicit coupling with added mass is unstable for light grains)"
         )
     return ratio
-
-
-@contextlib.contextmanager
-def _threads(n: int | None) -> Iterator[None]:
-    """Run numba kernels on ``n`` threads inside the block (None: leave as is)."""
-    if n is None:
-        yield
-        return
-    before = numba.get_num_threads()
-    numba.set_num_threads(min(n, before))
-    try:
-        yield
-    finally:
-        numba.set_num_threads(before)
 
 
 # --------------------------------------------------------------------------- bodies without contacts
@@ -587,7 +568,7 @@ class CoupledModel:
         short to pay for starting threads (a 20 x 10 x 12 flume: 63 s for 70 steps with two
         threads on this shared machine, 1 s with one).
         """
-        with _threads(1 if self.grid.n_cells < SERIAL_CELLS else None):
+        with limited_threads(1 if self.grid.n_cells < SERIAL_CELLS else None):
             self._step(dt)
 
     def _step(self, dt: float) -> None:
@@ -609,7 +590,7 @@ class CoupledModel:
             self._reset_state = (np.asarray(self.bodies.velocity).copy(), np.asarray(self.bodies.omega).copy())
             n_sub = self.substeps(dt)
             self.bodies.set_external(self.fluid_force, self.fluid_torque)
-            with _threads(1 if len(np.asarray(self.bodies.sphere_radius)) < SERIAL_DEM_SPHERES else None):
+            with limited_threads(1 if len(np.asarray(self.bodies.sphere_radius)) < SERIAL_DEM_SPHERES else None):
                 self.bodies.step(dt / n_sub, n_sub)
             self.last_substeps = n_sub
             self.solid = self._solid()

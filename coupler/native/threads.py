@@ -1,0 +1,41 @@
+"""How many numba threads a kernel launch gets.
+
+Each parallel region pays a thread start-and-join cost (milliseconds on a loaded 2-core
+machine). Small problems run faster on one thread: a 20 x 10 x 12 flume took 63 s for 70
+steps on two threads and 1 s on one; an SOR solve on a 192-cell slab stalled for minutes
+on two. Grids under :data:`SERIAL_CELLS` cells and DEMs under :data:`SERIAL_DEM_SPHERES`
+spheres therefore run single-threaded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import numba
+
+__all__ = ["limited_threads", "threads_for_cells", "SERIAL_CELLS", "SERIAL_DEM_SPHERES"]
+
+#: Grids with fewer cells than this run their kernels on one thread.
+SERIAL_CELLS = 65536
+#: DEMs with fewer spheres than this run on one thread.
+SERIAL_DEM_SPHERES = 4096
+
+
+@contextlib.contextmanager
+def limited_threads(n: int | None) -> Iterator[None]:
+    """Run numba kernels on at most ``n`` threads inside the block (None: leave as is)."""
+    if n is None:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(n, before)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
+def threads_for_cells(n_cells: int) -> int | None:
+    """One thread below :data:`SERIAL_CELLS` cells, else all (None)."""
+    return 1 if n_cells < SERIAL_CELLS else None
