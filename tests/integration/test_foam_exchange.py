@@ -25,6 +25,7 @@ from coupler.errors import ExternalCodeError
 from coupler.foam.exchange import TRANSPORTS, FoamExchange, foam_exit_error
 from coupler.foam.fields import read_field
 from coupler.foam.setup import plugin_library_path
+from tests.conftest import require
 from tests.integration.foam_box_case import foam_env, require_openfoam, write_box_case
 
 pytestmark = pytest.mark.openfoam
@@ -246,10 +247,8 @@ def test_stop_command_writes_and_ends(plugin: Path, tmp_path: Path) -> None:
 @pytest.mark.parametrize("transport", ["unix", "file"])
 def test_two_ranks_one_connection_each_with_the_cell_mapping(plugin: Path, tmp_path: Path, transport: str) -> None:
     """decomposePar + mpirun -np 2: each rank connects; coupler assembles the global cells."""
-    if shutil.which("mpirun") is None or shutil.which("decomposePar") is None:
-        require_openfoam()
-        pytest.skip("mpirun or decomposePar not found") if os.environ.get("CI", "") != "true" else pytest.fail(
-            "mpirun or decomposePar not found")
+    require_openfoam()
+    require(shutil.which("mpirun") is not None and shutil.which("decomposePar") is not None, "mpirun and decomposePar")
     shape, length = SMALL
     with FoamExchange(transport, tmp_path / "run", n_ranks=2, timeout=30.0) as ex:
         case = write_box_case(tmp_path / "case", shape, length, plugin, steps=3, water_level=0.05,
