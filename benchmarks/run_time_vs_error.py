@@ -29,50 +29,17 @@ import numpy as np
 from coupler.case import loads_case
 from coupler.errors import CaseError, CouplerError
 from coupler.native.fluid import FluidModel
+from coupler.native.scenes import hasimoto_factor, periodic_settling_case
 from coupler.native.simulation import MIN_DENSITY_RATIO, CoupledModel, RigidBodies, run_coupled
 
 G = 9.81
-
-
-def hasimoto_factor(c: float) -> float:
-    """U / U_Stokes of a simple cubic array at solid fraction c (Sangani & Acrivos 1982)."""
-    return 1 - 1.7601 * c ** (1 / 3) + c - 1.5593 * c**2 + 3.9799 * c ** (8 / 3) - 3.0734 * c ** (10 / 3)
 
 
 def settling_error(cells_per_d: int, box_over_d: float = 2.0, cfl: float = 0.5) -> tuple[float, float, int]:
     """Relative terminal-velocity error, wall seconds and steps of the periodic Stokes settling."""
     d, nu, rho_s, rho_f = 0.01, 4e-3, 2650.0, 1000.0
     side = box_over_d * d
-    c = math.pi * d**3 / 6.0 / side**3
-    drive = G * (1.0 + (rho_s - rho_f) / rho_f * c)
-    periodic = "\n".join(f'{a}_{s} = {{ type = "periodic" }}' for a in "xyz" for s in ("min", "max"))
-    case = loads_case(f"""
-name = "periodic_settling"
-[domain]
-upper = [{side}, {side}, {side}]
-cell_size = {d / cells_per_d}
-[fluids.water]
-density = {rho_f}
-viscosity = {nu}
-[fluid]
-driving_acceleration = [0.0, 0.0, {drive}]
-advection = "central"
-[boundaries]
-{periodic}
-[grains]
-density = {rho_s}
-placement = "explicit"
-[[grains.classes]]
-name = "sphere"
-diameter = {d}
-shape = "sphere"
-[[grains.bodies]]
-class = "sphere"
-position = [{side / 2}, {side / 2}, {side / 2}]
-[time]
-end = 1.0
-cfl = {cfl}
-""")
+    case, c = periodic_settling_case(d, cells_per_d, box_over_d, nu, rho_s, rho_f, cfl)
     start = time.perf_counter()
     fluid = FluidModel.from_case(case)
     model = CoupledModel(case, fluid, RigidBodies.from_case(case, motion="free"))

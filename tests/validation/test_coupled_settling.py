@@ -20,53 +20,11 @@ import math
 
 import pytest
 
-from coupler.case import loads_case
 from coupler.native.fluid import FluidModel
+from coupler.native.scenes import hasimoto_factor, periodic_settling_case
 from coupler.native.simulation import CoupledModel, RigidBodies
 
 G = 9.81
-
-
-def hasimoto_factor(c: float) -> float:
-    """U / U_Stokes of a simple cubic array at solid fraction c (Sangani & Acrivos 1982, Eq. (3.1))."""
-    return 1 - 1.7601 * c ** (1 / 3) + c - 1.5593 * c**2 + 3.9799 * c ** (8 / 3) - 3.0734 * c ** (10 / 3)
-
-
-def periodic_settling_case(diameter: float, cells_per_d: int, box_over_d: float, nu: float, rho_s: float,
-                           rho_f: float, cfl: float):
-    side = box_over_d * diameter
-    dx = diameter / cells_per_d
-    c = math.pi * diameter**3 / 6.0 / side**3
-    drive = G * (1.0 + (rho_s - rho_f) / rho_f * c)
-    periodic = "\n".join(f'{a}_{s} = {{ type = "periodic" }}' for a in "xyz" for s in ("min", "max"))
-    text = f"""
-name = "periodic_settling"
-[domain]
-upper = [{side}, {side}, {side}]
-cell_size = {dx}
-[fluids.water]
-density = {rho_f}
-viscosity = {nu}
-[fluid]
-driving_acceleration = [0.0, 0.0, {drive}]
-advection = "central"
-[boundaries]
-{periodic}
-[grains]
-density = {rho_s}
-placement = "explicit"
-[[grains.classes]]
-name = "sphere"
-diameter = {diameter}
-shape = "sphere"
-[[grains.bodies]]
-class = "sphere"
-position = [{side / 2}, {side / 2}, {side / 2}]
-[time]
-end = 1.0
-cfl = {cfl}
-"""
-    return loads_case(text), c
 
 
 def superficial_slip(model: CoupledModel) -> float:
