@@ -12,13 +12,13 @@ install:
 
 # OpenFOAM + LIGGGHTS (Debian packages) and the OpenFOAM plugin (cached; rebuilt when its sources change).
 setup: install
-	coupler setup
+	$(PYTHON) -m coupler setup
 
 demo: install
-	coupler run cases/gravel_flume.toml --out $(DEMO_OUT) --force $(DEMO_SET)
+	$(PYTHON) -m coupler run cases/gravel_flume.toml --out $(DEMO_OUT) --force $(DEMO_SET)
 
 test: setup
-	ruff check coupler tests benchmarks
+	$(PYTHON) -m ruff check coupler tests benchmarks
 	$(PYTHON) -m pytest tests
 
 test-fast: install
@@ -28,4 +28,4 @@ bench: install
 	for b in benchmarks/*.py; do echo "== $$b"; $(PYTHON) $$b || exit 1; done
 
 lint:
-	ruff check coupler tests benchmarks
+	$(PYTHON) -m ruff check coupler tests benchmarks
