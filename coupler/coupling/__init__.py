@@ -1,0 +1,1 @@
+"""Coupling: the participant interface every engine implements and the solid map between them."""
