@@ -51,7 +51,8 @@ name                     direction  where       meaning
 ``nu_t``                 fluid ->   cells       LES eddy viscosity (m2/s)
 =======================  =========  ==========  ====================================================
 
-The cell fields (``cell_velocity`` ... ``nu_t``, on :meth:`FluidParticipant.cell_lattice`) are what ``results.h5`` ``/fluid`` stores; a fluid
+The cell fields (``cell_velocity`` ... ``nu_t``, on :meth:`FluidParticipant.cell_lattice`) are
+what ``results.h5`` ``/fluid`` stores; a fluid
 without a free surface or LES returns ones / zeros for ``alpha_water`` / ``nu_t``.
 """
 
@@ -246,7 +247,8 @@ class Participant(abc.ABC):
         valid = self.writable if writing else self.readable
         if name not in valid:
             verb = "write" if writing else "read"
-            raise CouplerError(f"{self.engine or type(self).__name__}: cannot {verb} '{name}' (valid: {', '.join(valid)})")
+            who = self.engine or type(self).__name__
+            raise CouplerError(f"{who}: cannot {verb} '{name}' (valid: {', '.join(valid)})")
 
     def __enter__(self) -> Participant:
         return self
