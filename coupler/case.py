@@ -438,15 +438,37 @@ class TimeControl(_Model):
     dem_substeps: Annotated[int, Strict(), Field(ge=1)] | None = None
 
 
+#: ``coupling.backend`` as a shorthand for both engines: backend -> (fluid, dem).
+BACKEND_ENGINES: dict[str, tuple[str, str]] = {"native": ("native", "native"), "external": ("openfoam", "liggghts")}
+
+
 class Coupling(_Model):
-    """Backend and exchange: ``native`` or ``external`` (OpenFOAM + LIGGGHTS)."""
+    """Engines and exchange.
+
+    ``fluid`` (``native`` | ``openfoam``) and ``dem`` (``native`` | ``liggghts``) pick one engine
+    each; ``backend`` is the shorthand for both (``native`` = native + native, ``external`` =
+    OpenFOAM + LIGGGHTS) and fills whichever of the two is not given.
+    """
 
     backend: Literal["native", "external"] = "native"
-    interval: Annotated[int, Strict(), Field(ge=1)] = 1
-    transport: Literal["socket", "unix", "tcp", "file"] = "socket"
+    fluid: Literal["native", "openfoam"] | None = None
+    dem: Literal["native", "liggghts"] | None = None
+    transport: Literal["unix", "tcp", "file"] = "unix"
     ranks: Annotated[int, Strict(), Field(ge=1)] = 1
+    dem_ranks: Annotated[int, Strict(), Field(ge=1)] = 1
+    timeout: PositiveFloat | None = None
     reset: Literal["auto", "limit", "blend"] = "auto"
     force_model: Literal["exchange", "stress"] = "exchange"
+
+    @property
+    def fluid_engine(self) -> str:
+        """The fluid engine: ``coupling.fluid``, else from ``coupling.backend``."""
+        return self.fluid if self.fluid is not None else BACKEND_ENGINES[self.backend][0]
+
+    @property
+    def dem_engine(self) -> str:
+        """The DEM engine: ``coupling.dem``, else from ``coupling.backend``."""
+        return self.dem if self.dem is not None else BACKEND_ENGINES[self.backend][1]
 
 
 class Output(_Model):
@@ -883,10 +905,15 @@ KEY_DOCS: dict[str, str] = {
     "time.dem_dt": "s; fixed DEM step (refused above t_c/20); absent = dem_dt_fraction t_c",
     "time.dem_dt_fraction": "DEM step as a fraction of the contact duration t_c (<= 1/20)",
     "time.dem_substeps": "DEM sub-steps per fluid step (absent = from the DEM limit)",
-    "coupling.backend": "native (Python + numba) or external (OpenFOAM + LIGGGHTS)",
-    "coupling.interval": "fluid steps per exchange with the DEM",
-    "coupling.transport": "external exchange: socket (= unix), unix (Unix socket), tcp (127.0.0.1 only) or file",
+    "coupling.backend": "shorthand for both engines: native (native fluid + native DEM) or external "
+    "(OpenFOAM + LIGGGHTS); coupling.fluid / coupling.dem override one of them",
+    "coupling.fluid": "fluid engine: native or openfoam (absent = from coupling.backend)",
+    "coupling.dem": "DEM engine: native or liggghts (absent = from coupling.backend)",
+    "coupling.transport": "OpenFOAM exchange: unix (Unix socket), tcp (127.0.0.1 only) or file",
     "coupling.ranks": "MPI ranks of OpenFOAM",
+    "coupling.dem_ranks": "MPI ranks of LIGGGHTS",
+    "coupling.timeout": "s; longest wait on an external engine before it is reported silent (absent = sized "
+    "from the measured step time)",
     "coupling.reset": "native solid reset: auto (limit for grains of >= 5 cells per diameter, blend for coarser "
     "grains and the fixed bed), limit (u = u_s wherever alpha > 0, the dt -> 0 limit of Eq. (A.3.70)) or blend "
     "(Eq. (A.3.70) as written, mass-weighted once per step)",

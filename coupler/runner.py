@@ -31,19 +31,20 @@ __all__ = ["run_case", "engine_for", "prepare_run_dir", "ENGINES"]
 
 log = logging.getLogger("coupler")
 
-#: (backend, has_fluid, has_grains) -> "module:function"
-ENGINES: dict[tuple[str, bool, bool], str] = {
-    ("native", False, True): "coupler.native.dem.run:run_dem",
-    ("native", True, False): "coupler.native.fluid_run:run_fluid",
-    ("native", True, True): "coupler.native.simulation:run_coupled",
-    ("external", False, True): "coupler.liggghts.run:run_liggghts",
-    ("external", True, False): "coupler.foam.run:run_foam",
+#: (fluid engine or None, DEM engine or None) -> "module:function"
+ENGINES: dict[tuple[str | None, str | None], str] = {
+    (None, "native"): "coupler.native.dem.run:run_dem",
+    ("native", None): "coupler.native.fluid_run:run_fluid",
+    ("native", "native"): "coupler.native.simulation:run_coupled",
+    (None, "liggghts"): "coupler.liggghts.run:run_liggghts",
+    ("openfoam", None): "coupler.foam.run:run_foam",
 }
 
 
 def engine_for(case: Case) -> Callable[[Case, Path], dict[str, Any]]:
     """The function that runs this scene on its backend."""
-    key = (case.coupling.backend, case.has_fluid, case.has_grains)
+    fluid = case.coupling.fluid_engine if case.has_fluid else None
+    key = (fluid, case.coupling.dem_engine if case.has_grains else None)
     target = ENGINES.get(key)
     if target is None:
         raise CouplerError(
