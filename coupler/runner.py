@@ -31,14 +31,16 @@ __all__ = ["run_case", "engine_for", "prepare_run_dir", "ENGINES"]
 
 log = logging.getLogger("coupler")
 
-#: (fluid engine or None, DEM engine or None) -> "module:function"
+#: (fluid engine or None, DEM engine or None) -> "module:function". Every pairing runs through the
+#: one loop (coupler.simulation.Simulation); the engines are its participants.
 ENGINES: dict[tuple[str | None, str | None], str] = {
-    (None, "native"): "coupler.native.dem.run:run_dem",
-    ("native", None): "coupler.native.fluid_run:run_fluid",
-    ("native", "native"): "coupler.native.simulation:run_coupled",
-    (None, "liggghts"): "coupler.liggghts.run:run_liggghts",
-    ("openfoam", None): "coupler.foam.run:run_foam",
+    (fluid, dem): "coupler.simulation:run"
+    for fluid in (None, "native", "openfoam")
+    for dem in (None, "native", "liggghts")
+    if (fluid, dem) != (None, None)
 }
+ENGINES[(None, "liggghts")] = "coupler.liggghts.run:run_liggghts"
+ENGINES[("openfoam", None)] = "coupler.foam.run:run_foam"
 
 
 def engine_for(case: Case) -> Callable[[Case, Path], dict[str, Any]]:

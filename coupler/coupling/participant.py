@@ -170,7 +170,12 @@ class Lattice:
     shape : (3,) tuple of int
         Locations per axis.
     periodic : (3,) tuple of bool
-        Periodic axes (period ``shape * spacing`` for cell-centred sets).
+        Periodic axes.
+    wrap : (3,) tuple of int or None
+        Distinct locations per period along each periodic axis (the period is ``wrap *
+        spacing``), 0 on other axes; None: ``shape`` on periodic axes (cell-centred sets). A
+        staggered face set along a periodic axis has ``shape = n + 1`` locations of which the
+        last repeats the first: its ``wrap`` is ``n``.
     component : int or None
         The velocity component a staggered set carries (0, 1, 2), None for a collocated set.
     order : (M,) int array or None
@@ -181,8 +186,21 @@ class Lattice:
     spacing: FloatArray
     shape: tuple[int, int, int]
     periodic: tuple[bool, bool, bool] = (False, False, False)
+    wrap: tuple[int, int, int] | None = None
     component: int | None = None
     order: npt.NDArray[np.int64] | None = field(default=None, compare=False)
+
+    @property
+    def wrap_counts(self) -> npt.NDArray[np.int64]:
+        """Distinct locations per period (0 on non-periodic axes), as the solid kernels take it."""
+        if self.wrap is not None:
+            return np.array([self.wrap[a] if self.periodic[a] else 0 for a in range(3)], dtype=np.int64)
+        return np.array([self.shape[a] if self.periodic[a] else 0 for a in range(3)], dtype=np.int64)
+
+    @property
+    def period(self) -> FloatArray:
+        """Period per axis (m), 0 where not periodic (for minimum images)."""
+        return self.wrap_counts * np.asarray(self.spacing, dtype=np.float64)
 
     @property
     def cell_volume(self) -> float:
@@ -243,6 +261,10 @@ class Participant(abc.ABC):
     def finalize(self) -> None:  # noqa: B027 - engines without resources keep the default
         """Release the engine (idempotent)."""
 
+    def diagnostics(self) -> dict[str, Any]:
+        """Engine numbers for the run summary (solver iterations, energies, ...); may be empty."""
+        return {}
+
     def check_name(self, name: str, writing: bool = False) -> None:
         valid = self.writable if writing else self.readable
         if name not in valid:
@@ -269,6 +291,10 @@ class DemParticipant(Participant):
     def substep_dt(self) -> float:
         """The DEM step (s): every :meth:`advance` is a whole number of them."""
         return self.stable_dt()
+
+    def set_substep_dt(self, dt: float) -> None:
+        """Shorten the DEM step to ``dt`` (s) (a whole number of steps per output interval)."""
+        raise CouplerError(f"{self.engine}: the DEM step cannot be changed after initialize")
 
 
 class FluidParticipant(Participant):

@@ -23,8 +23,8 @@ def model(cells_per_d: int, reset: str) -> CoupledModel:
 @pytest.mark.parametrize(("cells_per_d", "expected"), [(4, False), (int(LIMIT_MIN_CELLS_PER_D), True), (8, True)])
 def test_auto_uses_the_limit_for_resolved_grains_only(cells_per_d, expected):
     m = model(cells_per_d, "auto")
-    assert bool(m._limit_owner[0]) is expected
-    assert not m._limit_owner[-1]  # the fixed bed (absent here) is always blended
+    assert bool(m.solid.limit_owner[0]) is expected
+    assert not m.solid.limit_owner[-1]  # the fixed bed (absent here) is always blended
 
 
 def test_limit_sets_every_covered_location_to_the_rigid_velocity():
