@@ -18,6 +18,7 @@ The coupling meets the engines only through :mod:`coupler.coupling.participant`.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -29,6 +30,7 @@ from coupler.errors import CaseError, CouplerError
 
 __all__ = [
     "FORCE_MODELS",
+    "PHASES",
     "LIMIT_MIN_CELLS_PER_D",
     "MIN_DENSITY_RATIO",
     "RESETS",
@@ -40,6 +42,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 FORCE_MODELS = ("exchange", "stress")
+#: Phases of :meth:`CoupledStep.step` whose wall time is kept in ``timings``.
+PHASES = ("fluid", "force", "dem", "bodies", "solid_map", "solid_write")
 #: How the reset (A.3.70) treats partly covered locations; see coupler.native.simulation.
 RESETS = ("auto", "limit", "blend")
 #: Smallest volume-equivalent D/dx at which ``reset="auto"`` forces a grain with the limit reset.
@@ -171,6 +175,7 @@ class CoupledStep:
         self.steps = 0
         self.fluid_force = np.zeros((n, 3))
         self.fluid_torque = np.zeros((n, 3))
+        self.timings = dict.fromkeys(PHASES, 0.0)
         self._read_bodies()
         self._previous = (self.velocity.copy(), self.omega.copy())
         self.map.update(self.sphere_position, self.active)
@@ -229,8 +234,19 @@ class CoupledStep:
 
     # ------------------------------------------------------------------ the step
     def step(self, dt: float) -> None:
-        """Advance fluid and bodies by ``dt`` (s), a whole number of the DEM's steps."""
+        """Advance fluid and bodies by ``dt`` (s), a whole number of the DEM's steps.
+
+        The wall time of each phase accumulates in :attr:`timings` (s): ``fluid`` (the fluid
+        participant's advance: for OpenFOAM its solve and the exchange round trip), ``force``
+        (reading the fluid's arrays and the per-body sums), ``dem`` (writing the loads and the
+        DEM's advance), ``bodies`` (reading the new poses), ``solid_map`` (the solid fraction and
+        rigid velocity at the new poses) and ``solid_write`` (handing them to the fluid).
+        """
+        clock = time.perf_counter
+        t0 = clock()
         self.fluid_participant.advance(dt)
+        t1 = clock()
+        self.timings["fluid"] += t1 - t0
         if self.n_bodies:
             if self.force_model == "exchange":
                 self.fluid_force, self.fluid_torque = self._exchange_force(dt)
@@ -239,12 +255,20 @@ class CoupledStep:
             if not (np.all(np.isfinite(self.fluid_force)) and np.all(np.isfinite(self.fluid_torque))):
                 raise CouplerError(f"coupled run: the fluid force became NaN/inf at t = {self.time + dt:.6g} s")
             self._previous = (self.velocity.copy(), self.omega.copy())
+            t2 = clock()
             self.dem_participant.write("fluid_force", self.fluid_force)
             self.dem_participant.write("fluid_torque", self.fluid_torque)
             self.dem_participant.advance(dt)
+            t3 = clock()
             self._read_bodies()
+            t4 = clock()
             self.map.update(self.sphere_position, self.active)
+            t5 = clock()
             self._write_solid()
+            t6 = clock()
+            for key, span in (("force", t2 - t1), ("dem", t3 - t2), ("bodies", t4 - t3), ("solid_map", t5 - t4),
+                              ("solid_write", t6 - t5)):
+                self.timings[key] += span
         self.time += dt
         self.steps += 1
 
