@@ -17,10 +17,11 @@ Time-step policy
 * **Coupled**: the fluid step is always a whole number ``k >= 1`` of DEM steps, ``dt = k h`` with
   ``k = floor(dt_fluid / h)``; ``time.dem_substeps`` fixes ``k`` (then ``k h`` is checked
   against the fluid's limit). Grains without contacts (``h = inf``) take the fluid step.
-* **Output**: frames at ``j * output.interval`` and at ``time.end``. A fluid-only step is
-  shortened to land on the output time; a DEM-only run makes the interval a whole number of
-  DEM steps (``h`` shortened); a coupled step takes at most the DEM steps left to the output
-  time, so frames fall on the DEM step at or after it.
+* **Output**: frames at ``j * output.interval`` and at ``time.end``. The DEM step ``h`` is
+  shortened so that the interval is a whole number of DEM steps; a fluid-only step is shortened
+  to land on the output time; a coupled step takes at most the DEM steps left to the output
+  time, so frames fall on it (a ``time.end`` that is not a whole number of intervals ends at the
+  DEM step at or after it).
 
 Results follow the same contract on every pairing (``results.h5``: ``backend`` =
 ``"<fluid>+<dem>"`` for coupled runs, the engine's name otherwise; ``vtk/grains.pvd`` with
@@ -354,8 +355,8 @@ class Simulation:
         return dt
 
     def _align_dem(self, interval: float) -> None:
-        """DEM-only: make the output interval a whole number of DEM steps (the step shortened)."""
-        if self.fluid is not None or self.dem is None:
+        """Make the output interval a whole number of DEM steps (the DEM step shortened)."""
+        if self.dem is None:
             return
         h = self.dem.substep_dt()
         if math.isfinite(h):
@@ -364,13 +365,29 @@ class Simulation:
                 self.dem.set_substep_dt(interval / per)
 
     def run(self) -> dict[str, Any]:
-        """Run to ``time.end``; returns the summary (also written by the runner to summary.json)."""
+        """Run to ``time.end``; returns the summary (also written by the runner to summary.json).
+
+        The participants are finalized (external engines stopped) whatever happens.
+        """
+        try:
+            return self._run()
+        finally:
+            for part in (self.fluid, self.dem):
+                if part is not None:
+                    part.finalize()
+
+    def _run(self) -> dict[str, Any]:
         case = self.case
         started = wallclock.perf_counter()
         self._initialize()
         end = float(case.time.end)
         interval = float(case.output_interval)
         self._align_dem(interval)
+        # a fixed step above a limit is refused before anything is written
+        if self.coupling is not None:
+            self.coupled_dt(interval)
+        elif self.fluid is not None:
+            self.fluid_dt()
         self._open_output()
         n_frames = max(1, int(round(end / interval)))
         outputs = [min(end, j * interval) for j in range(1, n_frames + 1)]
@@ -425,17 +442,15 @@ class Simulation:
                     wall = wallclock.perf_counter() - loop_started
                     bar.n = min(self.time, end)
                     bar.set_postfix_str(self._progress_text(wall), refresh=True)
+        except CaseError:
+            raise
         except CouplerError as exc:
             raise type(exc)(f"{exc}; {self.writer.frames} frames up to the failure are in {self.out / 'results.h5'}") \
                 from None
         finally:
             if bar is not None:
                 bar.close()
-            if hasattr(self, "writer"):
-                self.writer.close()
-            for part in (self.fluid, self.dem):
-                if part is not None:
-                    part.finalize()
+            self.writer.close()
         wall = wallclock.perf_counter() - started
         return self._summary(wall, wallclock.perf_counter() - loop_started, max_speed)
 

@@ -26,9 +26,9 @@ def test_collision_pair_runs_and_writes_results(tmp_path):
         assert pos.shape == (41, 2, 3)
         # before contact the spheres fly at 1 m/s: x(t) = x0 + t
         np.testing.assert_allclose(pos[:, 0, 0], 0.15 + t, rtol=0, atol=1e-12)
-    pvd = (tmp_path / "vtk" / "spheres.pvd").read_text()
+    pvd = (tmp_path / "vtk" / "grains.pvd").read_text()
     assert pvd.count("<DataSet") == 41
-    assert (tmp_path / "vtk" / "spheres_00040.vtp").exists()
+    assert (tmp_path / "vtk" / "grains_00040.vtp").exists()
 
 
 def test_bed_pour_case_smoke(tmp_path):

@@ -131,6 +131,10 @@ class FakeDem(DemParticipant):
     def substep_dt(self):
         return self.h
 
+    def set_substep_dt(self, dt):
+        assert dt <= self.h
+        self.h = dt
+
     def advance(self, dt):
         n = dt / self.h
         self.advances.append(n)
@@ -190,8 +194,10 @@ def run_fake(tmp_path, time_keys: str = "", limit: float = 1e-3, h: float = 2e-4
 
 
 def test_the_coupled_step_is_a_whole_number_of_dem_steps_and_frames_fall_on_output_times(tmp_path):
-    # fluid limit 1e-3 s over DEM steps of 3e-4 s: k = 3 (9e-4 s), shortened to land on 2.5e-3 s
+    # DEM step 3e-4 s shortened to 2.5e-3 / 9 s (a whole number per output interval); fluid limit
+    # 1e-3 s: k = 3 DEM steps per fluid step, fewer where an output time comes first
     case, fluid, dem, summary = run_fake(tmp_path, h=3e-4)
+    assert dem.h == pytest.approx(0.0025 / 9, rel=1e-12)
     ks = np.array(dem.advances)
     assert np.all(np.abs(ks - np.round(ks)) < 1e-9), ks
     assert ks.max() == pytest.approx(3.0) and ks.min() >= 1.0 - 1e-9
@@ -199,10 +205,8 @@ def test_the_coupled_step_is_a_whole_number_of_dem_steps_and_frames_fall_on_outp
         times = f["time"][...]
         assert f.attrs["backend"] == "fake+fakedem"
         assert f["fluid/time"].shape[0] == len(times)
-    # frames at the first DEM step at or after each output time (at most one DEM step late)
-    wanted = np.array([0.0, 0.0025, 0.005, 0.0075, 0.01])
-    assert len(times) == len(wanted)
-    assert np.all(times >= wanted - 1e-12) and np.all(times - wanted < 3e-4 + 1e-12)
+    # frames on the output times
+    np.testing.assert_allclose(times, [0.0, 0.0025, 0.005, 0.0075, 0.01], rtol=0, atol=1e-15)
     assert summary["steps"] == len(ks)
 
 
@@ -239,13 +243,15 @@ def test_exchange_force_of_a_grain_at_rest_in_still_fluid_is_its_buoyancy(tmp_pa
 def test_a_fixed_fluid_step_above_the_limit_is_refused_with_both_numbers(tmp_path):
     with pytest.raises(CaseError, match=r"time.dt: the fixed step 0.002 s exceeds the stable limit 0.001 s"):
         run_fake(tmp_path, "dt = 0.002")
+    assert not (tmp_path / "results.h5").exists()
 
 
 def test_dem_substeps_fix_the_ratio_and_are_checked_against_the_fluid_limit(tmp_path):
-    _, _, dem, _ = run_fake(tmp_path / "ok", "dem_substeps = 4", h=2e-4)
-    assert set(np.round(dem.advances, 9)) == {4.0}
-    with pytest.raises(CaseError, match=r"time.dem_substeps: 8 DEM steps of 0.0002 s = 0.0016 s exceed"):
-        run_fake(tmp_path / "refused", "dem_substeps = 8", h=2e-4)
+    _, _, dem, _ = run_fake(tmp_path / "ok", "dem_substeps = 2", h=2.5e-4)
+    assert set(np.round(dem.advances, 9)) == {2.0}
+    with pytest.raises(CaseError, match=r"time.dem_substeps: 8 DEM steps of 0.00025 s = 0.002 s exceed"):
+        run_fake(tmp_path / "refused", "dem_substeps = 8", h=2.5e-4)
+    assert not (tmp_path / "refused" / "results.h5").exists()  # refused before anything was written
 
 
 def test_solid_fraction_on_a_collocated_lattice_equals_the_native_cell_centres():
