@@ -84,7 +84,9 @@ def _validate(args: argparse.Namespace) -> int:
             continue
         scene = " + ".join(part for part, on in (("fluid", case.has_fluid), ("grains", case.has_grains)) if on)
         shape = "x".join(str(n) for n in case.domain.shape)
-        print(f"{path}: ok ({case.name}: {scene}, {shape} cells, backend {case.coupling.backend})")
+        engines = "+".join(e for e, on in ((case.coupling.fluid_engine, case.has_fluid),
+                                           (case.coupling.dem_engine, case.has_grains)) if on)
+        print(f"{path}: ok ({case.name}: {scene}, {shape} cells, engines {engines})")
     return 2 if failures else 0
 
 

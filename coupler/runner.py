@@ -1,16 +1,16 @@
-"""Run a case: make the run folder, keep the resolved case and the log, dispatch by scene.
+"""Run a case: make the run folder, keep the resolved case and the log, run the one loop.
 
-The scene decides what runs (skip what a scene does not need):
+The scene decides what runs (skip what a scene does not need) and ``coupling.fluid`` /
+``coupling.dem`` (or the shorthand ``coupling.backend``) pick the engines; every pairing goes
+through :class:`coupler.simulation.Simulation`:
 
-============  ============  ==============================================
-backend       scene         engine
-============  ============  ==============================================
-native        grains only   native DEM (``coupler.native.dem.run``)
-native        fluid only    native one-fluid LES (``coupler.native.fluid_run``)
-native        both          native resolved coupling (``coupler.native.simulation``)
-external      grains only   LIGGGHTS (``coupler.liggghts.run``)
-external      fluid only    OpenFOAM (``coupler.foam.run``)
-============  ============  ==============================================
+=================  =================  ===================================================
+coupling.fluid     coupling.dem       scene
+=================  =================  ===================================================
+native | openfoam  --                 fluid only
+--                 native | liggghts  grains only
+native | openfoam  native | liggghts  coupled: fluid + grains (four pairings)
+=================  =================  ===================================================
 """
 
 from __future__ import annotations
