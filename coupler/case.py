@@ -471,6 +471,10 @@ class Coupling(_Model):
         return self.dem if self.dem is not None else BACKEND_ENGINES[self.backend][1]
 
 
+#: Default checkpoint interval, in output intervals (a killed run loses at most this many frames).
+CHECKPOINT_FRAMES = 10
+
+
 class Output(_Model):
     """Outputs: frames every ``interval`` s of simulated time (None: 100 frames per run)."""
 
@@ -483,6 +487,7 @@ class Output(_Model):
     )
     vtk: Bool = True
     contacts: Bool = True
+    checkpoint_interval: PositiveFloat | None = None
 
 
 class Case(_Model):
@@ -527,6 +532,12 @@ class Case(_Model):
     def output_interval(self) -> float:
         """Output interval (s): the given one or end/100."""
         return self.output.interval if self.output.interval is not None else self.time.end / 100.0
+
+    @property
+    def checkpoint_interval(self) -> float:
+        """Checkpoint interval (s): the given one or :data:`CHECKPOINT_FRAMES` output intervals."""
+        given = self.output.checkpoint_interval
+        return given if given is not None else CHECKPOINT_FRAMES * self.output_interval
 
     @property
     def has_fluid(self) -> bool:
@@ -923,6 +934,8 @@ KEY_DOCS: dict[str, str] = {
     "output.fields": "fluid snapshot fields: alpha_water, velocity, pressure, solid_fraction, nu_t",
     "output.vtk": "write a VTK series (vtk/*.pvd) besides results.h5",
     "output.contacts": "store contact pairs and forces per frame",
+    "output.checkpoint_interval": "s of simulated time between checkpoints (taken at the first frame at or after "
+    "it; absent = 10 output intervals); coupler run --resume continues from the last one",
 }
 
 _TABLE_MODELS: dict[str, type[BaseModel]] = {}

@@ -60,10 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("doctor", help="report Python packages, numba threads, OpenFOAM, LIGGGHTS and the plugin")
 
-    p = sub.add_parser("run", help="run a case")
-    p.add_argument("case", type=Path)
-    p.add_argument("--out", type=Path, required=True, help="run folder (must not exist unless --force)")
+    p = sub.add_parser("run", help="run a case, or continue a run from its last checkpoint (--resume RUN_DIR)")
+    p.add_argument("case", type=Path, nargs="?", help="the case file (not with --resume)")
+    p.add_argument("--out", type=Path, help="run folder (must not exist unless --force)")
     p.add_argument("--force", action="store_true", help="replace an existing run folder")
+    p.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                   help="continue RUN_DIR from its last checkpoint; --set may change time.end and output.* only")
     _add_set(p)
 
     p = sub.add_parser("setup", help="install OpenFOAM/LIGGGHTS and build the OpenFOAM plugin")
@@ -208,8 +210,18 @@ def _run(args: argparse.Namespace) -> int:
     from coupler.case import load_case
     from coupler.runner import run_case
 
-    case = load_case(args.case, args.overrides)
-    summary = run_case(case, args.out, force=args.force)
+    if args.resume is not None:
+        from coupler.runner import resume_case
+
+        if args.case is not None or args.out is not None:
+            raise CouplerError("coupler run --resume RUN_DIR takes no case file and no --out (the run folder has both)")
+        summary = resume_case(args.resume, tuple(args.overrides))
+        args.out = args.resume
+    else:
+        if args.case is None or args.out is None:
+            raise CouplerError("coupler run: give a case file and --out RUN_DIR (or --resume RUN_DIR)")
+        case = load_case(args.case, args.overrides)
+        summary = run_case(case, args.out, force=args.force)
     print(f"{args.out}: done ({', '.join(f'{k}={v}' for k, v in summary.items() if not isinstance(v, dict | list))})")
     return 0
 

@@ -51,6 +51,7 @@ __all__ = [
     "write_rectilinear_vtr",
     "PvdSeries",
     "BODY_SERIES",
+    "clear_open_flags",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -191,6 +192,59 @@ class ResultsWriter:
         self.frames = 0
         self.fluid_frames = 0
 
+    @classmethod
+    def reopen(cls, path: str | Path, frames: int, fluid_frames: int, time: float) -> ResultsWriter:
+        """Continue a file after a checkpoint: keep its first ``frames`` frames and
+        ``fluid_frames`` snapshots, drop what came later (written after the checkpoint), and clear
+        the exit times later than ``time`` (s), so that a resumed run writes each frame once.
+        """
+        self = cls.__new__(cls)
+        self.path = Path(path)
+        try:
+            self._file = h5py.File(self.path, "r+", libver="latest")
+        except OSError:
+            # a killed writer leaves the file marked open: clear the marks and try again
+            if not clear_open_flags(self.path):
+                raise
+            self._file = h5py.File(self.path, "r+", libver="latest")
+        f = self._file
+        written = int(f["time"].shape[0])
+        if written < frames:
+            f.close()
+            raise ValueError(f"{self.path}: holds {written} frames, the checkpoint needs {frames}")
+        f["time"].resize(frames, axis=0)
+        self._bodies = None
+        self.n_bodies = 0
+        if "bodies" in f:
+            g = f["bodies"]
+            self.n_bodies = int(g["diameter"].shape[0])
+            self._bodies = BodiesMeta(g["diameter"][...], g["class"][...], list(g.attrs["class_names"]))
+            for name in BODY_SERIES:
+                g[name].resize(frames, axis=0)
+            exit_time = g["exit_time"][...]
+            exit_time[exit_time > time] = np.nan
+            g["exit_time"][...] = exit_time
+        self._contacts = "contacts" in f
+        if self._contacts:
+            g = f["contacts"]
+            offsets = g["frame_offset"]
+            offsets.resize(frames + 1, axis=0)
+            rows = int(offsets[frames])
+            for name in ("body_pair", "force", "point"):
+                g[name].resize(rows, axis=0)
+        self._fluid = None
+        if "fluid" in f:
+            g = f["fluid"]
+            names = tuple(k for k in g if k not in ("time", "x", "y", "z"))
+            self._fluid = FluidMeta(g["x"][...], g["y"][...], g["z"][...], names)
+            for name in (*names, "time"):
+                g[name].resize(fluid_frames, axis=0)
+        f.swmr_mode = True
+        f.flush()
+        self.frames = frames
+        self.fluid_frames = fluid_frames if self._fluid is not None else 0
+        return self
+
     # -- frames ------------------------------------------------------------------------
     def write_frame(
         self,
@@ -290,6 +344,76 @@ class ResultsWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _lookup3(data: bytes, initval: int = 0) -> int:
+    """Bob Jenkins's lookup3 ``hashlittle`` (byte order independent form), HDF5's metadata checksum."""
+    mask = 0xFFFFFFFF
+
+    def rot(x: int, k: int) -> int:
+        return ((x << k) | (x >> (32 - k))) & mask
+
+    length = len(data)
+    a = b = c = (0xDEADBEEF + length + initval) & mask
+    i = 0
+    while length > 12:
+        a = (a + int.from_bytes(data[i:i + 4], "little")) & mask
+        b = (b + int.from_bytes(data[i + 4:i + 8], "little")) & mask
+        c = (c + int.from_bytes(data[i + 8:i + 12], "little")) & mask
+        a = (a - c) & mask; a ^= rot(c, 4); c = (c + b) & mask  # noqa: E702
+        b = (b - a) & mask; b ^= rot(a, 6); a = (a + c) & mask  # noqa: E702
+        c = (c - b) & mask; c ^= rot(b, 8); b = (b + a) & mask  # noqa: E702
+        a = (a - c) & mask; a ^= rot(c, 16); c = (c + b) & mask  # noqa: E702
+        b = (b - a) & mask; b ^= rot(a, 19); a = (a + c) & mask  # noqa: E702
+        c = (c - b) & mask; c ^= rot(b, 4); b = (b + a) & mask  # noqa: E702
+        length -= 12
+        i += 12
+    if length == 0:
+        return c
+    tail = data[i:i + length] + bytes(12 - length)
+    a = (a + int.from_bytes(tail[0:4], "little")) & mask
+    b = (b + int.from_bytes(tail[4:8], "little")) & mask
+    c = (c + int.from_bytes(tail[8:12], "little")) & mask
+    for x, y, k in (("c", "b", 14), ("a", "c", 11), ("b", "a", 25), ("c", "b", 16), ("a", "c", 4), ("b", "a", 14),
+                    ("c", "b", 24)):
+        v = {"a": a, "b": b, "c": c}
+        v[x] ^= v[y]
+        v[x] = (v[x] - rot(v[y], k)) & mask
+        a, b, c = v["a"], v["b"], v["c"]
+    return c
+
+
+def clear_open_flags(path: str | Path) -> bool:
+    """Clear the "open for write / SWMR write" flags a killed writer leaves in ``results.h5``.
+
+    HDF5 refuses to open such a file except for SWMR reading (its tool ``h5clear`` clears the
+    flags; it is not installed here). The flags are one byte of the version 2/3 superblock
+    (file consistency flags, byte 11), which is followed by four addresses and a lookup3 checksum
+    (HDF5 file format specification, "Version 2 Superblock"); this rewrites the byte and the
+    checksum in place. Every frame the writer flushed stays readable.
+
+    Returns
+    -------
+    bool
+        Whether flags were set (and are now cleared).
+    """
+    path = Path(path)
+    with open(path, "r+b") as fh:
+        head = fh.read(12)
+        if len(head) < 12 or head[:8] != b"\x89HDF\r\n\x1a\n" or head[8] not in (2, 3):
+            raise ValueError(f"{path}: not an HDF5 file with a version 2/3 superblock at offset 0")
+        size = 12 + 4 * head[9]
+        fh.seek(0)
+        block = bytearray(fh.read(size + 4))
+        if block[11] == 0:
+            return False
+        block[11] = 0
+        block[size:size + 4] = _lookup3(bytes(block[:size])).to_bytes(4, "little")
+        fh.seek(0)
+        fh.write(block)
+        fh.flush()
+        os.fsync(fh.fileno())
+    return True
 
 
 class ResultsReader:

@@ -27,7 +27,7 @@ from typing import Any
 from coupler.case import Case
 from coupler.errors import CouplerError
 
-__all__ = ["run_case", "engine_for", "prepare_run_dir", "ENGINES"]
+__all__ = ["ENGINES", "RESUMABLE_KEYS", "engine_for", "latest_checkpoint", "prepare_run_dir", "resume_case", "run_case"]
 
 log = logging.getLogger("coupler")
 
@@ -96,6 +96,92 @@ def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, 
         raise
     except Exception:
         log.exception("run failed")
+        raise
+    finally:
+        log.removeHandler(handler)
+        handler.close()
+
+
+#: Keys a resume may change (``--set``): the end time and the outputs.
+RESUMABLE_KEYS = ("time.end", "output.")
+
+
+def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if isinstance(data, dict):
+        for key, value in data.items():
+            out.update(_flatten(value, f"{prefix}{key}."))
+    elif isinstance(data, list) and any(isinstance(v, dict) for v in data):
+        for k, value in enumerate(data):
+            out.update(_flatten(value, f"{prefix}{k}."))
+    else:
+        out[prefix[:-1]] = data
+    return out
+
+
+def changed_keys(old_toml: str, new_toml: str) -> list[str]:
+    """Dotted keys whose values differ between two case texts (``grains.classes.0.diameter``)."""
+    import tomllib
+
+    old, new = _flatten(tomllib.loads(old_toml)), _flatten(tomllib.loads(new_toml))
+    return sorted(k for k in set(old) | set(new) if old.get(k, None) != new.get(k, None))
+
+
+def latest_checkpoint(run_dir: str | Path) -> tuple[Path, dict[str, Any]]:
+    """The newest complete checkpoint of a run folder and its state (a torn file is skipped)."""
+    import pickle
+
+    folder = Path(run_dir) / "checkpoints"
+    for path in sorted(folder.glob("checkpoint_*.pkl"), reverse=True):
+        try:
+            with open(path, "rb") as fh:
+                state = pickle.load(fh)
+        except (OSError, EOFError, pickle.UnpicklingError, ValueError):
+            log.warning("checkpoint %s is incomplete; trying an older one", path)
+            continue
+        return path, state
+    raise CouplerError(f"{folder}: no complete checkpoint to resume from (the run wrote none before it stopped)")
+
+
+def resume_case(run_dir: str | Path, overrides: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Continue the run in ``run_dir`` from its last complete checkpoint (``coupler run --resume``).
+
+    The case is the run's own ``case.toml``; ``overrides`` may change only ``time.end`` and
+    ``output.*`` keys: any other change is refused, naming the keys. ``results.h5`` keeps the
+    frames up to the checkpoint and gets the rest appended once; ``run.log`` is appended to.
+    """
+    from coupler.case import load_case
+    from coupler.simulation import CHECKPOINT_FORMAT, Simulation
+
+    out = Path(run_dir)
+    if not (out / "case.toml").is_file():
+        raise CouplerError(f"{out}: not a run folder (no case.toml); --resume takes the RUN_DIR of an earlier run")
+    case = load_case(out / "case.toml", overrides)
+    path, state = latest_checkpoint(out)
+    if state.get("format") != CHECKPOINT_FORMAT:
+        raise CouplerError(f"{path}: checkpoint format {state.get('format')} is not {CHECKPOINT_FORMAT}")
+    changed = [k for k in changed_keys(state["case_toml"], case.source_text)
+               if not (k == RESUMABLE_KEYS[0] or k.startswith(RESUMABLE_KEYS[1]))]
+    if changed:
+        raise CouplerError(f"{out / 'case.toml'}: {', '.join(changed)}: changed since the checkpoint; a resume may "
+                           "change only time.end and output.* (start a new run for other changes)")
+    if case.time.end <= float(state["time"]) * (1 + 1e-12):
+        raise CouplerError(f"{out / 'case.toml'}: time.end: {case.time.end:g} s is not after the checkpoint at "
+                           f"{float(state['time']):g} s")
+    (out / "case.toml").write_text(case.source_text, encoding="utf-8")
+    handler = logging.FileHandler(out / "run.log", encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        log.info("resume %s from %s (t = %.6g s, frame %d)", out, path.name, state["time"], state["frames"])
+        summary = Simulation(case, out).resume(state)
+        summary["resumed_from"] = str(path)
+        log.info("done: %s", summary)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+        return summary
+    except CouplerError as exc:
+        log.error("%s", exc)
         raise
     finally:
         log.removeHandler(handler)

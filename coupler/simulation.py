@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
 import time as wallclock
 from collections.abc import Callable, Sequence
@@ -51,6 +52,10 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Speed (m/s) above which a grain counts as moving (the thesis's 0.3 m/s).
 FAST_GRAIN_SPEED = 0.3
+#: Version of the checkpoint layout (:meth:`Simulation.get_state`).
+CHECKPOINT_FORMAT = 1
+#: Checkpoints kept in ``RUN_DIR/checkpoints`` (the newest ones).
+CHECKPOINTS_KEPT = 2
 
 
 def make_fluid(case: Any, out_dir: Path, coupled: bool) -> FluidParticipant:
@@ -103,9 +108,10 @@ class Simulation:
     callbacks : sequence of callables
         Called with the simulation after every step.
     checkpoint : callable, optional
-        Called with the simulation every ``checkpoint_interval`` s of simulated time.
+        Called with the simulation after each checkpoint is written.
     checkpoint_interval : float, optional
-        Simulated seconds between checkpoint calls.
+        Simulated seconds between checkpoints (default ``case.checkpoint_interval``; ``inf``: none).
+        A checkpoint is taken at the first frame at or after each multiple of it.
     initialized : bool
         The given participants are already initialized.
     """
@@ -129,7 +135,9 @@ class Simulation:
         self.progress = progress
         self.callbacks = list(callbacks)
         self.checkpoint = checkpoint
-        self.checkpoint_interval = checkpoint_interval
+        self.checkpoint_interval = case.checkpoint_interval if checkpoint_interval is None else checkpoint_interval
+        self.checkpoint_seconds = 0.0
+        self.checkpoints_written = 0
         coupled = case.has_fluid and case.has_grains
         if case.has_fluid and fluid is None:
             fluid = make_fluid(case, self.out, coupled)
@@ -244,7 +252,7 @@ class Simulation:
         smap.update(np.zeros((0, 3)))
         return smap.cell_fraction()
 
-    def _open_output(self) -> None:
+    def _open_output(self, writer: Any = None) -> None:
         from coupler.placement import initial_bodies
         from coupler.results import BodiesMeta, FluidMeta, PvdSeries, ResultsWriter
 
@@ -259,7 +267,7 @@ class Simulation:
             lat = self.fluid.cell_lattice()
             self._cell_axes = [lat.axis(a) for a in range(3)]
             fluid = FluidMeta(*self._cell_axes, self._fields)
-        self.writer = ResultsWriter(
+        self.writer = writer if writer is not None else ResultsWriter(
             self.out / "results.h5",
             backend=self.backend,
             case_toml=case.source_text,
@@ -370,78 +378,141 @@ class Simulation:
         The participants are finalized (external engines stopped) whatever happens.
         """
         try:
-            return self._run()
+            self._start()
+            self._open_output()
+            self.write_frame()
+            return self._loop()
         finally:
-            for part in (self.fluid, self.dem):
-                if part is not None:
-                    part.finalize()
+            self._close()
 
-    def _run(self) -> dict[str, Any]:
-        case = self.case
-        started = wallclock.perf_counter()
+    def resume(self, state: dict[str, Any]) -> dict[str, Any]:
+        """Continue from a checkpoint of :meth:`get_state` to ``time.end`` (appending to the run folder).
+
+        The frames written after the checkpoint are dropped from ``results.h5`` and written again,
+        so every frame is there once.
+        """
+        from coupler.results import ResultsWriter
+
+        try:
+            self._start()
+            if self.fluid is not None:
+                self.fluid.set_state(state["fluid"])
+            if self.dem is not None:
+                self.dem.set_state(state["dem"])
+            if self.coupling is not None:
+                self.coupling.set_state(state["coupling"])
+            self.time, self.steps = float(state["time"]), int(state["steps"])
+            self._max_speed = float(state["max_speed"])
+            self._open_output(ResultsWriter.reopen(self.out / "results.h5", int(state["frames"]),
+                                                   int(state["fluid_frames"]), self.time))
+            self._exited[:] = state["exited"]
+            for pvd, entries in ((self.pvd_grains, state["pvd_grains"]), (self.pvd_fluid, state["pvd_fluid"])):
+                if pvd is not None:
+                    pvd.entries = [tuple(e) for e in entries]
+            return self._loop()
+        finally:
+            self._close()
+
+    def get_state(self) -> dict[str, Any]:
+        """A checkpoint of the whole run now (right after a frame): clock, output, every engine.
+
+        No random state evolves during a run (placement draws its seeds before the first step),
+        so none is kept.
+        """
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "case_toml": self.case.source_text,
+            "time": self.time,
+            "steps": self.steps,
+            "frames": self.writer.frames,
+            "fluid_frames": self.writer.fluid_frames,
+            "exited": self._exited.copy(),
+            "max_speed": self._max_speed,
+            "pvd_grains": list(self.pvd_grains.entries) if self.pvd_grains is not None else [],
+            "pvd_fluid": list(self.pvd_fluid.entries) if self.pvd_fluid is not None else [],
+            "fluid": self.fluid.get_state() if self.fluid is not None else None,
+            "dem": self.dem.get_state() if self.dem is not None else None,
+            "coupling": self.coupling.get_state() if self.coupling is not None else None,
+        }
+
+    def _start(self) -> None:
+        self._started_wall = wallclock.perf_counter()
+        self._max_speed = 0.0
         self._initialize()
-        end = float(case.time.end)
-        interval = float(case.output_interval)
-        self._align_dem(interval)
+        self.end = float(self.case.time.end)
+        self.interval = float(self.case.output_interval)
+        self._align_dem(self.interval)
         # a fixed step above a limit is refused before anything is written
         if self.coupling is not None:
-            self.coupled_dt(interval)
+            self.coupled_dt(self.interval)
         elif self.fluid is not None:
             self.fluid_dt()
-        self._open_output()
+
+    def _close(self) -> None:
+        writer = getattr(self, "writer", None)
+        if writer is not None:
+            writer.close()
+        for part in (self.fluid, self.dem):
+            if part is not None:
+                part.finalize()
+
+    def _loop(self) -> dict[str, Any]:
+        case, end, interval = self.case, self.end, self.interval
         n_frames = max(1, int(round(end / interval)))
         outputs = [min(end, j * interval) for j in range(1, n_frames + 1)]
         if outputs[-1] < end * (1 - 1e-12):
             outputs.append(end)
-        next_checkpoint = self.checkpoint_interval
+        k_out = 0
+        while k_out < len(outputs) and outputs[k_out] <= self.time + 1e-9 * interval:
+            k_out += 1
+        ckpt_every = self.checkpoint_interval
+        next_checkpoint = None
+        if ckpt_every is not None:
+            next_checkpoint = (math.floor(self.time / ckpt_every + 1e-9) + 1) * ckpt_every
         bar = None
         show = sys.stderr.isatty() if self.progress is None else self.progress
         if show:
             from tqdm import tqdm
 
-            bar = tqdm(total=end, unit="s", desc=case.name,
+            bar = tqdm(total=end, initial=self.time, unit="s", desc=case.name,
                        bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} s [{elapsed}<{remaining}] {postfix}")
-        max_speed = 0.0
-        k_out = 0
         loop_started = wallclock.perf_counter()
+        steps_before = self.steps
+        h = self.dem.substep_dt() if (self.dem is not None and self.fluid is None) else math.nan
         try:
-            self.write_frame()
-            h = self.dem.substep_dt() if (self.dem is not None and self.fluid is None) else math.nan
             while k_out < len(outputs):
                 target = outputs[k_out]
                 if self.fluid is None and math.isfinite(h):
-                    # DEM only: whole DEM steps, the clock counted in steps (no drift)
+                    # DEM only: whole DEM steps to the output time in one call
                     n = max(1, int(round((target - self.time) / h)))
                     self.dem.advance(n * h)
                     self.steps += n
                     self.time = float(self.dem.time)
                 else:
                     dt = self._step(target - self.time)
-                    self.time = self.coupling.time if self.coupling is not None else self.time + dt
-                    if self.coupling is None and self.fluid is not None:
+                    if self.coupling is not None:
+                        self.time = self.coupling.time
+                    elif self.fluid is not None:
                         self.time = float(self.fluid.time)
+                    else:
+                        self.time += dt
                 self._mark_exits()
                 for callback in self.callbacks:
                     callback(self)
-                if self.dem is not None and self.dem.n_bodies:
-                    vel = self.coupling.velocity if self.coupling is not None else None
-                    if vel is None and self.fluid is None:
-                        vel = self.dem.read("velocity")
-                    if vel is not None:
-                        _finite("grain velocity", vel, self.time, self.steps)
-                        max_speed = max(max_speed, float(np.linalg.norm(vel, axis=1).max()))
+                self._track_speed()
                 if self.time >= target - 1e-9 * interval:
                     self.write_frame()
                     k_out += 1
                     while k_out < len(outputs) and outputs[k_out] <= self.time + 1e-9 * interval:
                         k_out += 1
-                if self.checkpoint is not None and next_checkpoint is not None and self.time >= next_checkpoint:
-                    self.checkpoint(self)
-                    next_checkpoint += self.checkpoint_interval
+                    if next_checkpoint is not None and self.time >= next_checkpoint * (1 - 1e-9) \
+                            and k_out < len(outputs):
+                        self.write_checkpoint()
+                        next_checkpoint = (math.floor(self.time / ckpt_every + 1e-9) + 1) * ckpt_every
                 if bar is not None:
                     wall = wallclock.perf_counter() - loop_started
                     bar.n = min(self.time, end)
-                    bar.set_postfix_str(self._progress_text(wall), refresh=True)
+                    bar.set_postfix_str(self._progress_text(wall, self.steps - steps_before), refresh=True)
         except CaseError:
             raise
         except CouplerError as exc:
@@ -450,18 +521,52 @@ class Simulation:
         finally:
             if bar is not None:
                 bar.close()
-            self.writer.close()
-        wall = wallclock.perf_counter() - started
-        return self._summary(wall, wallclock.perf_counter() - loop_started, max_speed)
+        loop_wall = wallclock.perf_counter() - loop_started
+        if ckpt_every is not None and math.isfinite(ckpt_every):
+            self.write_checkpoint()  # so that a finished run can be continued to a later time.end
+        return self._summary(wallclock.perf_counter() - self._started_wall, loop_wall, self.steps - steps_before)
 
-    def _progress_text(self, wall: float) -> str:
-        text = f"steps/s={self.steps / max(wall, 1e-9):.3g}"
+    def _track_speed(self) -> None:
+        if self.dem is None or not self.dem.n_bodies:
+            return
+        vel = self.coupling.velocity if self.coupling is not None else None
+        if vel is None and self.fluid is None:
+            vel = self.dem.read("velocity")
+        if vel is not None:
+            _finite("grain velocity", vel, self.time, self.steps)
+            self._max_speed = max(self._max_speed, float(np.linalg.norm(vel, axis=1).max()))
+
+    # ------------------------------------------------------------------ checkpoints
+    def write_checkpoint(self) -> Path:
+        """Write :meth:`get_state` atomically to ``checkpoints/`` (write, then rename); keep the last two."""
+        import pickle
+
+        folder = self.out / "checkpoints"
+        folder.mkdir(exist_ok=True)
+        path = folder / f"checkpoint_{self.writer.frames:06d}.pkl"
+        tmp = path.with_suffix(".tmp")
+        started = wallclock.perf_counter()
+        with open(tmp, "wb") as fh:
+            pickle.dump(self.get_state(), fh, protocol=pickle.HIGHEST_PROTOCOL)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        for old in sorted(folder.glob("checkpoint_*.pkl"))[:-CHECKPOINTS_KEPT]:
+            old.unlink()
+        self.checkpoint_seconds += wallclock.perf_counter() - started
+        self.checkpoints_written += 1
+        if self.checkpoint is not None:
+            self.checkpoint(self)
+        return path
+
+    def _progress_text(self, wall: float, steps: int) -> str:
+        text = f"steps/s={steps / max(wall, 1e-9):.3g}"
         if self.coupling is not None and self.coupling.n_bodies:
             speed = np.linalg.norm(self.coupling.velocity, axis=1)
             text += f" fast={int(np.sum(speed > FAST_GRAIN_SPEED))}"
         return text
 
-    def _summary(self, wall: float, loop_wall: float, peak_speed: float) -> dict[str, Any]:
+    def _summary(self, wall: float, loop_wall: float, loop_steps: int) -> dict[str, Any]:
         summary: dict[str, Any] = {
             "backend": self.backend,
             "steps": self.steps,
@@ -471,6 +576,8 @@ class Simulation:
             "fluid_frames": self.writer.fluid_frames,
             "wall_s": wall,
             "loop_wall_s": loop_wall,
+            "checkpoints": self.checkpoints_written,
+            "checkpoint_s": self.checkpoint_seconds,
         }
         if self.dem is not None:
             vel = self.dem.read("velocity")
@@ -479,7 +586,7 @@ class Simulation:
                 bodies=int(self.dem.n_bodies),
                 exited=int(self._exited.sum()),
                 max_speed=float(speed.max()) if len(speed) else 0.0,
-                peak_speed=peak_speed,
+                peak_speed=self._max_speed,
                 fast_grains=int(np.sum(speed > FAST_GRAIN_SPEED)),
             )
             summary.update(self.dem.diagnostics())
@@ -487,7 +594,7 @@ class Simulation:
             summary.update({f"fluid_{k}" if k in summary else k: v for k, v in self.fluid.diagnostics().items()})
             cells = self.fluid.cell_lattice().size
             summary["cells"] = cells
-            summary["cell_steps_per_second"] = cells * self.steps / loop_wall if loop_wall > 0 else float("nan")
+            summary["cell_steps_per_second"] = cells * loop_steps / loop_wall if loop_wall > 0 else float("nan")
         if self.coupling is not None:
             summary["substeps"] = int(getattr(self.dem, "last_substeps", 0))
         return summary

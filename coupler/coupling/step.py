@@ -272,6 +272,22 @@ class CoupledStep:
         self.time += dt
         self.steps += 1
 
+    def get_state(self) -> dict[str, Any]:
+        """The coupling's own state (the engines keep theirs): clock, held loads, last velocities."""
+        return {"time": self.time, "steps": self.steps, "fluid_force": self.fluid_force.copy(),
+                "fluid_torque": self.fluid_torque.copy(),
+                "previous": (self._previous[0].copy(), self._previous[1].copy())}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Return to :meth:`get_state` once the engines are back; the solid is mapped and sent again."""
+        self.time, self.steps = float(state["time"]), int(state["steps"])
+        self.fluid_force = np.array(state["fluid_force"], dtype=np.float64)
+        self.fluid_torque = np.array(state["fluid_torque"], dtype=np.float64)
+        self._previous = tuple(np.array(v, dtype=np.float64) for v in state["previous"])
+        self._read_bodies()
+        self.map.update(self.sphere_position, self.active)
+        self._write_solid()
+
     def body_cfl(self, dt: float) -> float:
         """Largest body displacement per step over the smallest cell size."""
         if self.n_bodies == 0:

@@ -226,10 +226,11 @@ class NativeFluid(FluidParticipant):
         }
 
     def get_state(self) -> dict[str, Any]:
-        return {"model": self.model.get_state()}
+        return {"model": self.model.get_state(), "started": self._started}
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.model.set_state(state["model"])
+        self._started = bool(state["started"])
         self.time = float(self.model.time)
 
 
@@ -357,7 +358,7 @@ class NativeDem(DemParticipant):
     def get_state(self) -> dict[str, Any]:
         m = self.model
         if self._contacts:
-            return {"model": m.get_state(), "time": self.time}
+            return {"model": m.get_state(), "time": self.time, "dt": self._dt}
         return {"model": {k: np.array(getattr(m, k), copy=True)
                           for k in ("position", "quaternion", "velocity", "omega")}, "time": self.time}
 

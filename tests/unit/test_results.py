@@ -141,3 +141,38 @@ def test_vtk_files_open_in_vtk(tmp_path):
     series.add(0.5, tmp_path / "s.vtp")
     text = (tmp_path / "spheres.pvd").read_text()
     assert text.count("<DataSet") == 2 and 'file="s.vtp"' in text
+
+
+def test_clear_open_flags_lets_plain_h5py_open_a_killed_writers_file(tmp_path):
+    """A killed SWMR writer leaves the "open for write" flags; clearing them rewrites the superblock
+    checksum, and plain h5py (no SWMR, no h5clear) then reads every flushed frame, and can append."""
+    from coupler.results import clear_open_flags
+
+    path = tmp_path / "results.h5"
+    script = textwrap.dedent(
+        f"""
+        import os, signal
+        import numpy as np
+        from coupler.results import BodiesMeta, ResultsWriter
+        w = ResultsWriter({str(path)!r}, backend="native", case_toml="x", bodies=BodiesMeta(np.full(3, 0.05),
+                          np.zeros(3, int)))
+        for k in range(7):
+            w.write_frame(float(k), position=np.full((3, 3), k))
+        os.kill(os.getpid(), signal.SIGKILL)
+        """
+    )
+    subprocess.run([sys.executable, "-c", script], check=False, timeout=120)
+    with pytest.raises(OSError, match="already open for write"):
+        h5py.File(path, "r")
+    assert clear_open_flags(path) is True
+    with h5py.File(path, "r") as f:
+        np.testing.assert_array_equal(f["time"][...], np.arange(7.0))
+    assert clear_open_flags(path) is False  # a clean file is left alone
+    from coupler.results import ResultsWriter
+
+    w = ResultsWriter.reopen(path, frames=5, fluid_frames=0, time=4.0)
+    w.write_frame(5.5, position=np.full((3, 3), 9.0))
+    w.close()
+    with ResultsReader(path) as r:
+        np.testing.assert_array_equal(r.time, [0, 1, 2, 3, 4, 5.5])
+        assert r.bodies("position")[-1, 0, 0] == 9.0

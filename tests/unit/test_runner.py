@@ -36,21 +36,21 @@ def test_cli_run_refuses_existing_folder_without_traceback(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    ("name", "target"),
+    ("name", "overrides", "pair"),
     [
-        ("collision_pair", ENGINES[("native", False, True)]),
-        ("dam_break", ENGINES[("native", True, False)]),
-        ("settling_sphere", ENGINES[("native", True, True)]),
+        ("collision_pair", [], (None, "native")),
+        ("dam_break", [], ("native", None)),
+        ("settling_sphere", [], ("native", "native")),
+        ("settling_sphere", ['coupling.backend="external"'], ("openfoam", "liggghts")),
+        ("settling_sphere", ['coupling.backend="external"', 'coupling.dem="native"'], ("openfoam", "native")),
+        ("settling_sphere", ['coupling.fluid="native"', 'coupling.dem="liggghts"'], ("native", "liggghts")),
     ],
 )
-def test_scene_picks_the_engine(name, target):
-    case = load_case(CASES / f"{name}.toml")
+def test_scene_and_engine_keys_pick_the_pairing_and_every_pairing_runs_through_the_one_loop(name, overrides, pair):
+    case = load_case(CASES / f"{name}.toml", overrides)
+    fluid = case.coupling.fluid_engine if case.has_fluid else None
+    dem = case.coupling.dem_engine if case.has_grains else None
+    assert (fluid, dem) == pair
     engine = engine_for(case)
-    module, function = target.split(":")
-    assert engine.__module__ == module and engine.__name__ == function
-
-
-def test_external_coupled_scene_is_refused_with_reason():
-    case = load_case(CASES / "settling_sphere.toml", ['coupling.backend="external"'])
-    with pytest.raises(CouplerError, match="external backend does not yet run coupled"):
-        engine_for(case)
+    assert (engine.__module__, engine.__name__) == ("coupler.simulation", "run")
+    assert ENGINES[pair] == "coupler.simulation:run"

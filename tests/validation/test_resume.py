@@ -1,0 +1,121 @@
+"""Checkpoint and resume: kill -9 a native coupled run, ``coupler run --resume`` it, and get the
+uninterrupted run's trajectories bit for bit (one thread), every frame once, at most one
+checkpoint interval of work lost.
+
+The scene is the shipped gravel flume, coarse (grains in contact, the fixed rough bed, the free
+surface, inflow and outflow), so that every part of the state a step depends on (contact
+histories and neighbour lists, the pressure solver's warm start, the water fraction, the held
+fluid loads, the previous body velocities of the exchange force) must be in the checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+CASE = REPO / "cases" / "gravel_flume.toml"
+SETTINGS = (
+    "domain.cell_size=0.03",
+    "domain.upper=[0.6, 0.3, 0.36]",
+    "grains.region.upper=[0.6, 0.3, 0.33]",
+    "grains.packing_height=0.03",
+    "contact.normal_stiffness=2.0e4",
+    "time.end=0.6",
+    "output.interval=0.05",
+    "output.checkpoint_interval=0.1",
+    "output.vtk=false",
+)
+
+
+def _coupler(*args: str, wait: bool = True) -> subprocess.Popen | subprocess.CompletedProcess:
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", PYTHONPATH=str(REPO))
+    cmd = [sys.executable, "-m", "coupler", *args]
+    if wait:
+        return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL)
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            stdin=subprocess.DEVNULL)
+
+
+def _sets(extra: tuple[str, ...] = ()) -> list[str]:
+    out = []
+    for item in (*SETTINGS, *extra):
+        out += ["--set", item]
+    return out
+
+
+def _frames(path: Path) -> int:
+    try:
+        with h5py.File(path, "r", libver="latest", swmr=True) as f:
+            return int(f["time"].shape[0])
+    except (OSError, KeyError):
+        return 0
+
+
+def _read(path: Path) -> dict[str, np.ndarray]:
+    with h5py.File(path, "r") as f:
+        out = {"time": f["time"][...], "exit_time": f["bodies/exit_time"][...]}
+        for name in ("position", "quaternion", "velocity", "omega", "fluid_force", "contact_force"):
+            out[name] = f["bodies"][name][...]
+        for name in ("velocity", "pressure", "alpha_water"):
+            if name in f["fluid"]:
+                out[f"fluid/{name}"] = f["fluid"][name][...]
+        out["contacts"] = f["contacts/frame_offset"][...]
+    return out
+
+
+@pytest.mark.slow
+def test_killed_native_coupled_run_resumes_bit_for_bit(tmp_path):
+    whole = tmp_path / "whole"
+    done = _coupler("run", str(CASE), "--out", str(whole), *_sets())
+    assert done.returncode == 0, done.stderr
+    reference = _read(whole / "results.h5")
+    assert len(reference["time"]) == 13
+
+    killed = tmp_path / "killed"
+    proc = _coupler("run", str(CASE), "--out", str(killed), *_sets(), wait=False)
+    rng = random.Random()
+    wanted = rng.randint(4, 10)  # a random moment: after 4 to 10 of the 13 frames
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and _frames(killed / "results.h5") < wanted:
+        time.sleep(0.02)
+    time.sleep(rng.uniform(0.0, 0.3))
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    written = _frames(killed / "results.h5")
+    ckpts = sorted((killed / "checkpoints").glob("checkpoint_*.pkl"))
+    assert 1 <= len(ckpts) <= 2  # the newest two are kept
+    last = int(ckpts[-1].stem.split("_")[1])  # frames written when the checkpoint was taken
+    # at most one checkpoint interval (two frames) of work is lost
+    assert written - last <= 2 + 1, (written, last)
+
+    resumed = _coupler("run", "--resume", str(killed))
+    assert resumed.returncode == 0, resumed.stderr
+    got = _read(killed / "results.h5")
+    np.testing.assert_array_equal(got["time"], reference["time"])  # every frame once, none missing
+    for name, value in reference.items():
+        np.testing.assert_array_equal(got[name], value, err_msg=name)
+
+
+def test_resume_refuses_a_changed_physical_key_and_allows_a_later_end(tmp_path):
+    run = tmp_path / "run"
+    short = ("time.end=0.2", "output.interval=0.05", "output.checkpoint_interval=0.1")
+    done = _coupler("run", str(CASE), "--out", str(run), *_sets(short))
+    assert done.returncode == 0, done.stderr
+    refused = _coupler("run", "--resume", str(run), "--set", "contact.friction=0.3")
+    assert refused.returncode == 2
+    assert refused.stderr.count("\n") == 1 and "contact.friction: changed since the checkpoint" in refused.stderr
+    longer = _coupler("run", "--resume", str(run), "--set", "time.end=0.3")
+    assert longer.returncode == 0, longer.stderr
+    with h5py.File(run / "results.h5", "r") as f:
+        np.testing.assert_allclose(f["time"][...], np.arange(7) * 0.05, rtol=0, atol=1e-9)
