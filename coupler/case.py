@@ -350,6 +350,19 @@ class ExplicitBody(_Model):
         return self
 
 
+class InitialRun(_Model):
+    """Grains taken from a frame of an earlier run (``grains.initial``).
+
+    ``run``: the run folder (or its ``results.h5``), relative to the case file's folder;
+    ``frame``: the frame index (negative counts from the end); ``velocity``: ``keep`` the saved
+    velocities or start the grains at ``rest``.
+    """
+
+    run: Str
+    frame: Annotated[int, Strict()] = -1
+    velocity: Literal["keep", "rest"] = "keep"
+
+
 class GrainsSpec(_Model):
     """The moving grains."""
 
@@ -364,6 +377,7 @@ class GrainsSpec(_Model):
     random_orientation: Bool = True
     classes: tuple[GrainClassSpec, ...]
     bodies: tuple[ExplicitBody, ...] = ()
+    initial: InitialRun | None = None
 
     @model_validator(mode="after")
     def _count(self) -> GrainsSpec:
@@ -372,6 +386,11 @@ class GrainsSpec(_Model):
         names = [c.name for c in self.classes]
         if len(set(names)) != len(names):
             raise ValueError(f"class names must be unique (got {names})")
+        if self.initial is not None:
+            if self.bodies or self.count is not None or self.packing_height is not None:
+                raise ValueError("grains.initial takes the grains of an earlier run: no bodies, count or "
+                                 "packing_height")
+            return self
         if self.placement == "explicit":
             if not self.bodies:
                 raise ValueError("placement 'explicit' needs [[grains.bodies]]")
@@ -897,6 +916,10 @@ KEY_DOCS: dict[str, str] = {
     "grains.bodies.velocity": "m/s",
     "grains.bodies.quaternion": "unit quaternion, scalar first, body-to-world",
     "grains.bodies.omega": "rad/s, world frame",
+    "grains.initial": "start from the grains of an earlier run: { run = RUN_DIR, frame = -1, velocity = keep | rest }",
+    "grains.initial.run": "the run folder (or its results.h5), relative to the case file",
+    "grains.initial.frame": "frame index of that run (negative: from the end)",
+    "grains.initial.velocity": "keep the run's velocities or start at rest",
     "contact.model": "hooke = the thesis's linear Voigt model; hertz = Hertz-Mindlin",
     "contact.normal_stiffness": "N/m (hooke)",
     "contact.tangential_stiffness": "N/m (hooke); default kn 2(1-nu)/(2-nu)",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -176,6 +177,8 @@ def initial_bodies(case: Case) -> InitialBodies:
     grains = [t.grain for t in templates]
     names = [t.name for t in templates]
     src = case.source_path
+    if spec.initial is not None:
+        return _from_run(case, templates)
     rng = np.random.default_rng(spec.seed)
     if spec.placement == "explicit":
         index = np.array([names.index(b.class_name) for b in spec.bodies], dtype=np.int64)
@@ -208,6 +211,88 @@ def initial_bodies(case: Case) -> InitialBodies:
     velocity = np.tile(np.asarray(spec.initial_velocity, dtype=np.float64), (total, 1))
     omega = np.zeros((total, 3))
     return InitialBodies(grains, names, index, position, quaternion, velocity, omega)
+
+
+#: Depth (fraction of a sphere's radius) by which a grain from an earlier run may rest in a wall: the
+#: initial-overlap tolerance of the DEM (coupler.native.dem.model refuses more).
+WALL_OVERLAP_TOLERANCE = 0.01
+
+
+def _run_results(case: Case) -> Path:
+    spec = case.grains.initial
+    path = Path(spec.run).expanduser()
+    if not path.is_absolute():
+        source = Path(case.source_path)
+        path = (source.parent if source.suffix else Path.cwd()) / path
+    if path.is_dir():
+        path = path / "results.h5"
+    if not path.is_file():
+        raise CaseError(f"{case.source_path}: grains.initial.run: {path} does not exist (want a run folder or its "
+                        "results.h5)")
+    return path
+
+
+def _from_run(case: Case, templates: list) -> InitialBodies:
+    """The grains of a frame of an earlier run (``grains.initial``), checked against this case.
+
+    Every class the run's grains belong to must be a class of this case with the same name and
+    the same clump (sphere centres and radii to 1e-9 m, density): the shapes come from the case,
+    the poses and velocities from the run. Grains that had left the run's domain are dropped.
+    """
+    from coupler.case import loads_case
+    from coupler.grains import grain_templates
+    from coupler.results import ResultsReader
+
+    spec = case.grains.initial
+    path = _run_results(case)
+    key = "grains.initial"
+    try:
+        with ResultsReader(path) as r:
+            if not r.has_bodies or r.n_frames == 0:
+                raise CaseError(f"{case.source_path}: {key}.run: {path} holds no grain frames")
+            n = r.n_frames
+            frame = spec.frame if spec.frame >= 0 else n + spec.frame
+            if not 0 <= frame < n:
+                raise CaseError(f"{case.source_path}: {key}.frame: {spec.frame} is outside the run's {n} frames")
+            t = float(r.time[frame])
+            state = {name: r.bodies(name)[frame] for name in ("position", "quaternion", "velocity", "omega")}
+            cls = r.bodies("class")
+            exit_time = r.bodies("exit_time")
+            run_toml = str(r.attrs["case_toml"])
+    except OSError as exc:
+        raise CaseError(f"{case.source_path}: {key}.run: cannot read {path}: {exc}") from None
+    run_case = loads_case(run_toml, source=str(path))
+    run_templates = grain_templates(run_case)
+    names = [tpl.name for tpl in templates]
+    index = np.empty(len(cls), dtype=np.int64)
+    for k in range(len(run_templates)):
+        theirs = run_templates[k]
+        if theirs.name not in names:
+            raise CaseError(f"{case.source_path}: grains.classes: the run's class '{theirs.name}' is not a class of "
+                            f"this case ({', '.join(names)})")
+        ours = templates[names.index(theirs.name)]
+        a, b = theirs.grain.spheres_body, ours.grain.spheres_body
+        same = (len(a.radii) == len(b.radii) and np.allclose(a.radii, b.radii, rtol=0, atol=1e-9)
+                and np.allclose(a.centres, b.centres, rtol=0, atol=1e-9)
+                and abs(theirs.grain.mass - ours.grain.mass) <= 1e-9 * ours.grain.mass)
+        if not same:
+            raise CaseError(f"{case.source_path}: grains.classes: class '{theirs.name}' differs from the run's "
+                            "(diameter, shape, shape seed or density): the grains would change shape")
+        index[cls == k] = names.index(theirs.name)
+    keep = ~(np.isfinite(exit_time) & (exit_time <= t))
+    velocity = state["velocity"][keep]
+    omega = state["omega"][keep]
+    if spec.velocity == "rest":
+        velocity, omega = np.zeros_like(velocity), np.zeros_like(omega)
+    grains = [tpl.grain for tpl in templates]
+    position, quaternion = state["position"][keep], state["quaternion"][keep]
+    try:
+        # a settled grain rests on a wall by up to the DEM's initial-overlap tolerance
+        _check_inside(case, grains, index[keep], position, quaternion, slack=WALL_OVERLAP_TOLERANCE)
+    except CaseError as exc:
+        raise CaseError(f"{case.source_path}: {key}: the run's grains do not fit this domain: "
+                        f"{str(exc).split(': ', 2)[-1]}") from None
+    return InitialBodies(grains, names, index[keep], position, quaternion, velocity, omega)
 
 
 def _lattice(region: Box, bounding: FloatArray, rng: np.random.Generator, src: str) -> FloatArray:
@@ -272,16 +357,17 @@ def _random_sequential(region: Box, bounding: FloatArray, rng: np.random.Generat
 
 
 def _check_inside(
-    case: Case, grains: list[Grain], index: npt.NDArray[np.int64], position: FloatArray, quaternion: FloatArray
+    case: Case, grains: list[Grain], index: npt.NDArray[np.int64], position: FloatArray, quaternion: FloatArray,
+    slack: float = 0.0,
 ) -> None:
+    """Refuse a body with a sphere outside the domain (by more than ``slack`` of its radius)."""
     lo, hi = np.array(case.domain.lower), np.array(case.domain.upper)
     periodic = np.array(case.boundaries.periodic)
     for body, (k, p, q) in enumerate(zip(index, position, quaternion, strict=True)):
         spheres = grains[k].spheres_body
         world = p + spheres.centres @ rotation_matrix(q).T
-        outside = (
-            (world - spheres.radii[:, None] < lo - 1e-12) | (world + spheres.radii[:, None] > hi + 1e-12)
-        ) & ~periodic
+        r = spheres.radii[:, None] * (1.0 - slack)
+        outside = ((world - r < lo - 1e-12) | (world + r > hi + 1e-12)) & ~periodic
         if outside.any():
             raise CaseError(
                 f"{case.source_path}: grains.bodies[{body}].position: body {body} at {p.tolist()} has spheres "
