@@ -101,6 +101,20 @@ class Domain(_Model):
     upper: Vector3
     cell_size: tuple[PositiveFloat, PositiveFloat, PositiveFloat]
     gravity: Vector3 = (0.0, 0.0, -9.81)
+    slope: Annotated[float, Strict(), Field(ge=0.0, le=0.5)] | None = None
+
+    @property
+    def tilted_gravity(self) -> tuple[float, float, float]:
+        """Gravity (m/s2) with the bed slope: ``|g| (sin t, 0, -cos t)``, ``tan t = slope``.
+
+        A flume tilted by ``t`` is computed in the bed's frame (x along the bed, z normal to
+        it), so the slope enters as a downstream component of gravity.
+        """
+        if self.slope is None:
+            return tuple(self.gravity)  # type: ignore[return-value]
+        g = math.sqrt(sum(v * v for v in self.gravity))
+        t = math.atan(self.slope)
+        return (g * math.sin(t), 0.0, -g * math.cos(t))
 
     @model_validator(mode="before")
     @classmethod
@@ -116,6 +130,11 @@ class Domain(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> Domain:
+        if self.slope is not None:
+            g = self.gravity
+            if g[0] != 0.0 or g[1] != 0.0 or not g[2] < 0.0:
+                raise ValueError("domain.slope tilts a vertical gravity = [0, 0, -g]; give one or the other")
+            object.__setattr__(self, "gravity", self.tilted_gravity)
         for axis in range(3):
             length = self.upper[axis] - self.lower[axis]
             if not length > 0:
@@ -858,6 +877,8 @@ KEY_DOCS: dict[str, str] = {
     "domain.lower": "m; lower corner of the box",
     "domain.upper": "m; upper corner of the box",
     "domain.cell_size": "m; one number (cubic cells) or [dx, dy, dz]; each box length must be a whole number of cells",
+    "domain.slope": "bed slope S = tan(t) (0 to 0.5): gravity tilted to |g| (sin t, 0, -cos t), x along the bed; "
+    "absent = gravity as given",
     "domain.gravity": "m/s2",
     "fluids.water.density": "kg/m3 (998.2 when [fluids.water] is absent)",
     "fluids.water.viscosity": "m2/s, kinematic (1.004e-6 when [fluids.water] is absent)",

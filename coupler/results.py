@@ -52,6 +52,7 @@ __all__ = [
     "PvdSeries",
     "BODY_SERIES",
     "clear_open_flags",
+    "extract_frame",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -593,3 +594,51 @@ class PvdSeries:
             '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
             f"<Collection>\n{body}</Collection>\n</VTKFile>\n",
         )
+
+
+def extract_frame(source: str | Path, target: str | Path, frame: int = -1) -> Path:
+    """Write one frame of a run's bodies (and the run's case) into a new small ``results.h5``.
+
+    Used to ship a settled bed that a scene starts from (``grains.initial = { run = "..." }``):
+    poses, velocities, the per-body series, exit times and the run's ``case_toml`` (so that the
+    classes can be checked); no contacts, no fluid.
+    """
+    source, target = Path(source), Path(target)
+    with ResultsReader(source) as r:
+        n = r.n_frames
+        k = frame if frame >= 0 else n + frame
+        if not (r.has_bodies and 0 <= k < n):
+            raise ValueError(f"{source}: no body frame {frame} (frames: {n})")
+        attrs = r.attrs
+        t = float(r.time[k])
+        series = {name: r.bodies(name)[k] for name in BODY_SERIES}
+        meta = BodiesMeta(r.bodies("diameter"), r.bodies("class"), r.class_names,
+                          r.bodies("mass") if "mass" in r._file["bodies"] else None)
+        exit_time = r.bodies("exit_time")
+    with ResultsWriter(target, backend=str(attrs["backend"]), case_toml=str(attrs["case_toml"]), bodies=meta,
+                       attrs={"extracted_from": str(source), "extracted_frame": k}) as w:
+        w.write_frame(t, **series)
+        left = np.isfinite(exit_time) & (exit_time <= t)
+        for b in np.flatnonzero(left):
+            w.mark_exit([b], float(exit_time[b]))
+    return target
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m coupler.results extract SOURCE TARGET [--frame N]`` (see :func:`extract_frame`)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m coupler.results")
+    sub = parser.add_subparsers(dest="verb", required=True)
+    p = sub.add_parser("extract", help="write one frame of a run's bodies into a new small results.h5")
+    p.add_argument("source", type=Path)
+    p.add_argument("target", type=Path)
+    p.add_argument("--frame", type=int, default=-1)
+    args = parser.parse_args(argv)
+    path = extract_frame(args.source, args.target, args.frame)
+    print(f"{path}: {path.stat().st_size / 1024:.0f} kB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

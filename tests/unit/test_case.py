@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from coupler.case import load_case, loads_case, parse_override
@@ -163,3 +164,17 @@ def test_readme_case_reference_is_in_sync():
     readme = (CASES.parent / "README.md").read_text()
     block = readme.split("<!-- case-reference:start -->\n", 1)[1].split("<!-- case-reference:end -->", 1)[0]
     assert block == case_reference()
+
+
+def test_domain_slope_tilts_gravity_along_the_bed():
+    import math
+
+    from coupler.case import load_case
+
+    case = load_case(CASES / "gravel_flume.toml", ["domain.slope=0.02"])
+    g = np.asarray(case.domain.gravity)
+    assert np.linalg.norm(g) == pytest.approx(9.81, rel=1e-12)
+    assert g[0] / -g[2] == pytest.approx(0.02, rel=1e-12) and g[1] == 0.0
+    assert math.degrees(math.atan2(g[0], -g[2])) == pytest.approx(1.1457628, rel=1e-6)
+    with pytest.raises(CaseError, match="domain.slope tilts a vertical gravity"):
+        load_case(CASES / "gravel_flume.toml", ["domain.slope=0.02", "domain.gravity=[0.1, 0.0, -9.8]"])
