@@ -129,6 +129,7 @@ class ResultsWriter:
         fluid: FluidMeta | None = None,
         contacts: bool = False,
         attrs: Mapping[str, object] | None = None,
+        chunk_frames: int | None = None,
     ) -> None:
         self.path = Path(path)
         if self.path.exists():
@@ -154,7 +155,7 @@ class ResultsWriter:
                 g.create_dataset("mass", data=np.asarray(bodies.mass, dtype="f8"))
             g.attrs["class_names"] = list(bodies.class_names)
             g.create_dataset("exit_time", data=np.full(n, np.nan))
-            frames_per_chunk = max(1, min(64, 2**20 // max(1, n * 32)))
+            frames_per_chunk = chunk_frames or max(1, min(64, 2**20 // max(1, n * 32)))
             for name, width in BODY_SERIES.items():
                 g.create_dataset(
                     name,
@@ -444,6 +445,18 @@ class ResultsReader:
     def has_fluid(self) -> bool:
         return "fluid" in self._file
 
+    @property
+    def fluid_fields(self) -> tuple[str, ...]:
+        """Names of the stored fluid snapshot fields."""
+        if "fluid" not in self._file:
+            return ()
+        return tuple(k for k in self._file["fluid"] if k not in ("time", "x", "y", "z"))
+
+    @property
+    def body_datasets(self) -> tuple[str, ...]:
+        """Names of the ``/bodies`` datasets."""
+        return tuple(self._file["bodies"]) if "bodies" in self._file else ()
+
     def bodies(self, name: str) -> npt.NDArray:
         """A body dataset, cut to the frames whose time was written."""
         ds = self._file["bodies"][name]
@@ -613,10 +626,10 @@ def extract_frame(source: str | Path, target: str | Path, frame: int = -1) -> Pa
         t = float(r.time[k])
         series = {name: r.bodies(name)[k] for name in BODY_SERIES}
         meta = BodiesMeta(r.bodies("diameter"), r.bodies("class"), r.class_names,
-                          r.bodies("mass") if "mass" in r._file["bodies"] else None)
+                          r.bodies("mass") if "mass" in r.body_datasets else None)
         exit_time = r.bodies("exit_time")
     with ResultsWriter(target, backend=str(attrs["backend"]), case_toml=str(attrs["case_toml"]), bodies=meta,
-                       attrs={"extracted_from": str(source), "extracted_frame": k}) as w:
+                       attrs={"extracted_from": str(source), "extracted_frame": k}, chunk_frames=1) as w:
         w.write_frame(t, **series)
         left = np.isfinite(exit_time) & (exit_time <= t)
         for b in np.flatnonzero(left):
