@@ -41,8 +41,12 @@ public:
         HELLO = 1,
         STATE = 2,
         END = 3,
+        WRITTEN = 4,      //!< reply to WRITE: the time folder written
+        FIELDS_DATA = 5,  //!< reply to FIELDS: the output fields, all cells
         SOLID = 10,
-        STOP = 11
+        STOP = 11,
+        WRITE = 12,       //!< write the time folder now (checkpoint)
+        FIELDS = 13       //!< send the output fields now
     };
 
     struct message

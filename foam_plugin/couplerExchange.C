@@ -11,7 +11,10 @@
 #include "turbulentTransportModel.H"
 #include "addToRunTimeSelectionTable.H"
 
+#include <cmath>
+#include <cstdlib>
 #include <cstring>
+#include <map>
 #include <sstream>
 #include <unistd.h>
 #include <fcntl.h>
@@ -190,7 +193,10 @@ void Foam::functionObjects::couplerExchange::solidForceDensity
             }
         }
         solidCells[k] = c;
-        force[k] = (-pScale*gradP + divTau)/V[c];
+        // Kinematic p (no gravity in the solver): add the hydrostatic part
+        // -grad p_h = -rho_f g that the solver's p does not hold.
+        const vector hydrostatic = pScale == 1.0 ? vector::zero : -rhoFluid_*gravity_;
+        force[k] = (-pScale*gradP + divTau)/V[c] + hydrostatic;
     }
 }
 
@@ -200,7 +206,7 @@ Foam::label Foam::functionObjects::couplerExchange::fieldWidth
     const word& fieldName
 ) const
 {
-    if (fieldName == "forceDensity")
+    if (fieldName == "forceDensity" || fieldName == "resetForce")
     {
         return -3;  // sparse: only the cells with alpha.solid > 0
     }
@@ -221,30 +227,129 @@ Foam::label Foam::functionObjects::couplerExchange::fieldWidth
 }
 
 
+namespace
+{
+    //- "key value" words of a message's meta text
+    std::map<std::string, std::string> parseMeta(const std::string& text)
+    {
+        std::map<std::string, std::string> out;
+        std::istringstream in(text);
+        std::string key, value;
+        while (in >> key)
+        {
+            if (!(in >> value))
+            {
+                value.clear();
+            }
+            out[key] = value;
+        }
+        return out;
+    }
+}
+
+
 void Foam::functionObjects::couplerExchange::receiveSolid()
 {
-    couplerChannel::message msg = channel_->receive();
-    if (msg.type == couplerChannel::STOP)
+    // Answer WRITE and FIELDS until the solid of the next step (or STOP) comes.
+    while (true)
     {
-        Info<< type() << " " << name() << ": stop requested at time "
-            << mesh_.time().timeName() << ": writing and ending" << endl;
-        stopped_ = true;
-        const_cast<Time&>(mesh_.time()).writeAndEnd();
+        couplerChannel::message msg = channel_->receive();
+        if (msg.type == couplerChannel::STOP)
+        {
+            Info<< type() << " " << name() << ": stop requested at time "
+                << mesh_.time().timeName() << ": writing and ending" << endl;
+            stopped_ = true;
+            const_cast<Time&>(mesh_.time()).writeAndEnd();
+            return;
+        }
+        if (msg.type == couplerChannel::WRITE)
+        {
+            Time& runTime = const_cast<Time&>(mesh_.time());
+            runTime.writeNow();
+            std::ostringstream meta;
+            meta.precision(17);
+            meta << "time " << runTime.value() << " timeName " << runTime.timeName()
+                 << " timeIndex " << runTime.timeIndex()
+                 << " deltaT " << runTime.deltaTValue();
+            channel_->send(couplerChannel::WRITTEN, meta.str(), {});
+            continue;
+        }
+        if (msg.type == couplerChannel::FIELDS)
+        {
+            sendOutputFields();
+            continue;
+        }
+        if (msg.type != couplerChannel::SOLID)
+        {
+            FatalError.throwExceptions(false);
+            FatalErrorInFunction
+                << "coupler exchange: expected SOLID, STOP, WRITE or FIELDS, got message type "
+                << msg.type << exit(FatalError);
+        }
+        applySolid(msg);
         return;
     }
-    if (msg.type != couplerChannel::SOLID)
+}
+
+
+void Foam::functionObjects::couplerExchange::sendOutputFields()
+{
+    std::vector<std::pair<const char*, size_t>> parts;
+    std::ostringstream meta;
+    meta << "fields";
+    for (const word& f : outputFields_)
     {
-        FatalError.throwExceptions(false);
-        FatalErrorInFunction
-            << "coupler exchange: expected SOLID or STOP, got message type "
-            << msg.type << exit(FatalError);
+        if (mesh_.foundObject<volScalarField>(f))
+        {
+            parts.push_back(bytesOf(mesh_.lookupObject<volScalarField>(f).primitiveField()));
+            meta << " " << f << ":1";
+        }
+        else if (mesh_.foundObject<volVectorField>(f))
+        {
+            parts.push_back(bytesOf(mesh_.lookupObject<volVectorField>(f).primitiveField()));
+            meta << " " << f << ":3";
+        }
+        // a field the solver does not have (nut without LES) is left out: the
+        // orchestrator fills its default
+    }
+    channel_->send(couplerChannel::FIELDS_DATA, meta.str(), parts);
+}
+
+
+void Foam::functionObjects::couplerExchange::applySolid
+(
+    const couplerChannel::message& msg
+)
+{
+    const std::map<std::string, std::string> meta = parseMeta(msg.meta);
+    auto flag = [&](const char* key) -> int
+    {
+        auto it = meta.find(key);
+        return it == meta.end() ? -1 : std::atoi(it->second.c_str());
+    };
+    auto dtIter = meta.find("deltaT");
+    if (dtIter != meta.end())
+    {
+        const double dt = std::strtod(dtIter->second.c_str(), nullptr);
+        if (!(dt > 0) || !std::isfinite(dt))
+        {
+            FatalError.throwExceptions(false);
+            FatalErrorInFunction
+                << "coupler exchange: SOLID asks for deltaT " << dtIter->second.c_str()
+                << " (must be a finite number > 0 s)" << exit(FatalError);
+        }
+        // No adjustment to write times: the step is exactly what was asked.
+        const_cast<Time&>(mesh_.time()).setDeltaT(dt, false);
     }
     // Sparse: count m, then m local cell indices (int64), m alpha, m Us, and
-    // optionally m solid densities [kg/m3]; every other cell is fluid
-    // (alpha = 0, Us = 0, rho.solid = 0).
+    // (meta "density 1") m solid densities [kg/m3], (meta "limit 1") m
+    // limit flags; every other cell is fluid (alpha = 0, Us = 0, rho.solid = 0,
+    // limit.solid = 0).  Without "density" in the meta (older ends) the
+    // densities are there when the size says so.
     volScalarField& alpha = coupler::alphaSolid(mesh_);
     volVectorField& Us = coupler::solidVelocity(mesh_);
     volScalarField& rhoSolid = coupler::solidDensity(mesh_);
+    volScalarField& limitSolid = coupler::solidLimit(mesh_);
     const label n = mesh_.nCells();
     int64_t m = -1;
     if (msg.data.size() >= sizeof(int64_t))
@@ -253,9 +358,15 @@ void Foam::functionObjects::couplerExchange::receiveSolid()
     }
     const size_t cells = size_t(m < 0 ? 0 : m);
     const size_t expected = sizeof(int64_t) + cells*(sizeof(int64_t) + 4*sizeof(scalar));
-    const bool withDensity =
-        m > 0 && msg.data.size() == expected + cells*sizeof(scalar);
-    if (m < 0 || m > n || (msg.data.size() != expected && !withDensity))
+    bool withDensity = flag("density") > 0;
+    const bool withLimit = flag("limit") > 0;
+    if (flag("density") < 0 && !withLimit)
+    {
+        withDensity = m > 0 && msg.data.size() == expected + cells*sizeof(scalar);
+    }
+    const size_t total =
+        expected + cells*sizeof(scalar)*(size_t(withDensity) + size_t(withLimit));
+    if (m < 0 || m > n || msg.data.size() != total)
     {
         FatalError.throwExceptions(false);
         FatalErrorInFunction
@@ -277,14 +388,22 @@ void Foam::functionObjects::couplerExchange::receiveSolid()
     if (withDensity)
     {
         std::memcpy(rhoIn.data(), cursor, m*sizeof(scalar));
+        cursor += m*sizeof(scalar);
+    }
+    std::vector<scalar> limitIn(withLimit ? m : 0);
+    if (withLimit)
+    {
+        std::memcpy(limitIn.data(), cursor, m*sizeof(scalar));
     }
 
     scalarField& a = alpha.primitiveFieldRef();
     vectorField& us = Us.primitiveFieldRef();
     scalarField& rs = rhoSolid.primitiveFieldRef();
+    scalarField& ls = limitSolid.primitiveFieldRef();
     a = 0;
     us = Zero;
     rs = 0;
+    ls = 0;
     for (int64_t k = 0; k < m; ++k)
     {
         const int64_t c = cellsIn[k];
@@ -301,10 +420,15 @@ void Foam::functionObjects::couplerExchange::receiveSolid()
         {
             rs[c] = rhoIn[k];
         }
+        if (withLimit)
+        {
+            ls[c] = limitIn[k];
+        }
     }
     alpha.correctBoundaryConditions();
     Us.correctBoundaryConditions();
     rhoSolid.correctBoundaryConditions();
+    limitSolid.correctBoundaryConditions();
 }
 
 
@@ -326,7 +450,10 @@ Foam::functionObjects::couplerExchange::couplerExchange
     shmBytes_(0),
     exchangeSeconds_(0),
     waitSeconds_(0),
-    sendSeconds_(0)
+    sendSeconds_(0),
+    token_(),
+    outputFields_(),
+    gravity_(Zero)
 {
     read(dict);
 
@@ -354,6 +481,8 @@ Foam::functionObjects::couplerExchange::couplerExchange
 
     coupler::alphaSolid(mesh_);
     coupler::solidVelocity(mesh_);
+    coupler::solidDensity(mesh_);
+    coupler::solidLimit(mesh_);
 
     channel_.reset
     (
@@ -436,6 +565,10 @@ Foam::functionObjects::couplerExchange::couplerExchange
          << " nGlobalCells " << returnReduce(n, sumOp<label>())
          << " pid " << ::getpid()
          << " time " << mesh_.time().value();
+    if (!token_.empty())
+    {
+        meta << " token " << token_.c_str();
+    }
     if (shm_)
     {
         meta << " shm " << shmPath_ << " shmBytes " << shmBytes_;
@@ -470,6 +603,9 @@ bool Foam::functionObjects::couplerExchange::read(const dictionary& dict)
     pName_ = dict.getOrDefault<word>("p", "p");
     rhoFluid_ = dict.getOrDefault<scalar>("rhoFluid", 998.2);
     nuFluid_ = dict.getOrDefault<scalar>("nuFluid", 1.004e-6);
+    token_ = dict.getOrDefault<word>("token", word());
+    outputFields_ = dict.getOrDefault<wordList>("outputFields", wordList());
+    gravity_ = dict.getOrDefault<vector>("gravity", vector::zero);
     return true;
 }
 
@@ -488,6 +624,9 @@ bool Foam::functionObjects::couplerExchange::execute()
     List<int64_t> solidCells;
     List<vector> force;
     int64_t nSolid = 0;
+    List<int64_t> resetCells;
+    List<vector> resetValues;
+    int64_t nReset = 0;
     std::vector<std::pair<const char*, size_t>> parts;
     for (const word& name : fields_)
     {
@@ -498,6 +637,28 @@ bool Foam::functionObjects::couplerExchange::execute()
             parts.push_back({reinterpret_cast<const char*>(&nSolid), sizeof(nSolid)});
             parts.push_back(bytesOf(solidCells));
             parts.push_back(bytesOf(force));
+        }
+        else if (name == "resetForce")
+        {
+            // the cells of the step just taken's solid (alpha.solid is not yet replaced)
+            const scalarField& a = coupler::alphaSolid(mesh_).primitiveField();
+            const vectorField& r = coupler::resetForce(mesh_).primitiveField();
+            DynamicList<int64_t> cellsOut(a.size()/8 + 1);
+            DynamicList<vector> valuesOut(a.size()/8 + 1);
+            forAll(a, c)
+            {
+                if (a[c] > 0)
+                {
+                    cellsOut.append(c);
+                    valuesOut.append(r[c]);
+                }
+            }
+            resetCells.transfer(cellsOut);
+            resetValues.transfer(valuesOut);
+            nReset = resetCells.size();
+            parts.push_back({reinterpret_cast<const char*>(&nReset), sizeof(nReset)});
+            parts.push_back(bytesOf(resetCells));
+            parts.push_back(bytesOf(resetValues));
         }
         else if (name == "rho" && mesh_.foundObject<volScalarField>("rho"))
         {
@@ -529,6 +690,11 @@ bool Foam::functionObjects::couplerExchange::execute()
          << " exchangeSeconds " << exchangeSeconds_
          << " waitSeconds " << waitSeconds_
          << " sendSeconds " << sendSeconds_;
+    if (mesh_.foundObject<volScalarField>("nut"))
+    {
+        // for the orchestrator's viscous step limit (nu + nu_t)
+        meta << " nutMax " << gMax(mesh_.lookupObject<volScalarField>("nut").primitiveField());
+    }
     if (shm_)
     {
         size_t offset = 0;

@@ -8,14 +8,27 @@ Description
     Per-time-step exchange with the Python orchestrator
     (coupler.foam.exchange).
 
-    At start: connect, send HELLO (cell centres [m], cell volumes [m3] and the
-    global cell index of each local cell -- cellProcAddressing in parallel,
-    one connection per rank), then block for the solid of the first step.
-    Every time step: send STATE (time, deltaT, the listed fields: by default
-    p, U, rho and forceDensity) and block until the orchestrator answers
-    SOLID (alpha.solid [-] and Us [m/s] of the cells with alpha.solid > 0,
-    sparse: count, local cell indices, values) or STOP (OpenFOAM writes
+    At start: connect, send HELLO (the run's token, cell centres [m], cell
+    volumes [m3] and the global cell index of each local cell --
+    cellProcAddressing in parallel, one connection per rank), then block for
+    the solid of the first step.  Every time step: send STATE (time, deltaT,
+    the listed fields: by default p, U, rho and forceDensity) and block
+    until the orchestrator answers SOLID (alpha.solid [-] and Us [m/s] of
+    the cells with alpha.solid > 0, sparse: count, local cell indices,
+    values; then rho.solid [kg/m3] and limit.solid [-] of the same cells
+    when its meta says "density 1" / "limit 1") or STOP (OpenFOAM writes
     and ends).  After the last step END is sent.
+
+    The SOLID meta may carry "deltaT <s>": the next step's size, applied
+    with Time::setDeltaT before the step (as the preCICE OpenFOAM adapter
+    does; the case runs with adjustTimeStep no, so the solver keeps it).
+    While it waits for SOLID the plugin also answers WRITE (write the time
+    folder now, reply WRITTEN with the time name: a checkpoint) and FIELDS
+    (reply FIELDS_DATA with the outputFields of every local cell: the cell
+    fields an orchestrator reads at its output times only).
+
+    resetForce [N] (sparse, the cells with alpha.solid > 0) is the momentum
+    the couplerSolidReset fvOption took out in the step just taken.
 
     forceDensity [N/m3] is the integrand of the fluid force on a grain, thesis
     Eq. (A.3.43): f = -grad p + div(2 mu_eff S), Gauss-linear, with the total
@@ -23,7 +36,10 @@ Description
     mu_eff = rho nuEff of the turbulence model (rhoFluid nuFluid without one).
     It is computed and sent only for the cells with alpha.solid > 0 (count,
     local cell indices, values): measured, a whole-mesh fvc evaluation cost
-    about 3 times the rest of the exchange at 100k cells.
+    about 3 times the rest of the exchange at 100k cells.  With a kinematic
+    p (pimpleFoam: no gravity in the solver) and a "gravity" vector given,
+    -rhoFluid g is added: the hydrostatic pressure gradient the solver
+    leaves out, so that sum alpha f V holds the buoyancy as on interFoam.
 
 Usage
     In system/controlDict:
@@ -38,7 +54,10 @@ Usage
                 port        0;             // tcp only
                 timeout     30;            // s, dead/silent peer limit
                 peerPid     1234;          // optional: checked in file mode
-                fields      (p U rho forceDensity);
+                fields      (p U rho forceDensity resetForce);
+                outputFields (p alpha.water nut);  // FIELDS reply
+                token       "a1b2...";     // echoed in HELLO
+                gravity     (0 0 -9.81);   // m/s2, kinematic-p solvers only
                 sharedMemory "/dev/shm/x"; // optional: state arrays via <prefix>.<rank>
                 rhoFluid    998.2;         // kg/m3 without a "rho" field
                 nuFluid     1.004e-6;      // m2/s without a turbulence model
@@ -82,6 +101,9 @@ class couplerExchange
     //- Part of exchangeSeconds_ spent sending the state
     double sendSeconds_;
     std::chrono::steady_clock::time_point lastReturn_;
+    word token_;
+    wordList outputFields_;
+    vector gravity_;
 
     tmp<volScalarField> fluidDensity() const;
     scalar nuFluid_;
@@ -89,6 +111,8 @@ class couplerExchange
     void solidForceDensity(List<int64_t>& solidCells, List<vector>& force) const;
     label fieldWidth(const word& name) const;
     void receiveSolid();
+    void applySolid(const couplerChannel::message& msg);
+    void sendOutputFields();
 
 public:
 

@@ -9,6 +9,8 @@
 const Foam::word Foam::coupler::alphaSolidName("alpha.solid");
 const Foam::word Foam::coupler::solidVelocityName("Us");
 const Foam::word Foam::coupler::solidDensityName("rho.solid");
+const Foam::word Foam::coupler::solidLimitName("limit.solid");
+const Foam::word Foam::coupler::resetForceName("resetForce");
 
 
 namespace
@@ -75,4 +77,36 @@ Foam::volVectorField& Foam::coupler::solidVelocity(const fvMesh& mesh)
 Foam::volScalarField& Foam::coupler::solidDensity(const fvMesh& mesh)
 {
     return lookupOrRead<scalar>(mesh, solidDensityName, dimDensity);
+}
+
+
+Foam::volScalarField& Foam::coupler::solidLimit(const fvMesh& mesh)
+{
+    return lookupOrRead<scalar>(mesh, solidLimitName, dimless);
+}
+
+
+Foam::volVectorField& Foam::coupler::resetForce(const fvMesh& mesh)
+{
+    typedef Foam::volVectorField fieldType;
+    if (mesh.foundObject<fieldType>(resetForceName))
+    {
+        return const_cast<fieldType&>(mesh.lookupObject<fieldType>(resetForceName));
+    }
+    fieldType* fld = new fieldType
+    (
+        IOobject
+        (
+            resetForceName,
+            mesh.time().timeName(),
+            mesh,
+            IOobject::NO_READ,
+            IOobject::NO_WRITE
+        ),
+        mesh,
+        dimensionedVector(resetForceName, dimForce, Zero),
+        zeroGradientFvPatchField<vector>::typeName
+    );
+    fld->store();
+    return *fld;
 }

@@ -32,7 +32,10 @@ Foam::fv::couplerSolidReset::couplerSolidReset
     rhoFluid_(998.2),
     correctPhi_(false),
     storeBeforeReset_(false),
-    limit_(false)
+    limit_(false),
+    limitField_(false),
+    sumMomentum_(false),
+    lastTimeIndex_(-1)
 {
     fieldNames_ = wordList(1, word("U"));
     applied_.setSize(1, false);
@@ -41,6 +44,8 @@ Foam::fv::couplerSolidReset::couplerSolidReset
     coupler::alphaSolid(mesh_);
     coupler::solidVelocity(mesh_);
     coupler::solidDensity(mesh_);
+    coupler::solidLimit(mesh_);
+    coupler::resetForce(mesh_);
 }
 
 
@@ -55,13 +60,22 @@ bool Foam::fv::couplerSolidReset::read(const dictionary& dict)
     correctPhi_ = coeffs_.getOrDefault<Switch>("correctPhi", false);
     storeBeforeReset_ = coeffs_.getOrDefault<Switch>("storeBeforeReset", false);
     const word reset = coeffs_.getOrDefault<word>("reset", "blend");
-    if (reset != "blend" && reset != "limit")
+    if (reset != "blend" && reset != "limit" && reset != "field")
     {
         FatalIOErrorInFunction(coeffs_)
             << "couplerSolidReset " << name_ << ": reset '" << reset
-            << "' unknown (valid: blend limit)" << exit(FatalIOError);
+            << "' unknown (valid: blend limit field)" << exit(FatalIOError);
     }
     limit_ = (reset == "limit");
+    limitField_ = (reset == "field");
+    const word momentum = coeffs_.getOrDefault<word>("resetMomentum", "last");
+    if (momentum != "last" && momentum != "sum")
+    {
+        FatalIOErrorInFunction(coeffs_)
+            << "couplerSolidReset " << name_ << ": resetMomentum '" << momentum
+            << "' unknown (valid: last sum)" << exit(FatalIOError);
+    }
+    sumMomentum_ = (momentum == "sum");
     fieldNames_ = wordList(1, coeffs_.getOrDefault<word>("U", "U"));
     applied_.setSize(1, false);
     if (rhoSolid_ <= 0 || rhoFluid_ <= 0)
@@ -111,10 +125,21 @@ void Foam::fv::couplerSolidReset::correct(volVectorField& U)
     const scalarField& a = alpha.primitiveField();
     const vectorField& us = Us.primitiveField();
     const scalarField& rhoS = coupler::solidDensity(mesh_).primitiveField();
+    const scalarField& lim = coupler::solidLimit(mesh_).primitiveField();
     vectorField& u = U.primitiveFieldRef();
+    vectorField& removed = coupler::resetForce(mesh_).primitiveFieldRef();
+    const scalarField& V = mesh_.V().field();
+    const scalar dt = mesh_.time().deltaTValue();
+    const label timeIndex = mesh_.time().timeIndex();
+    if (!sumMomentum_ || timeIndex != lastTimeIndex_)
+    {
+        removed = Zero;
+    }
+    lastTimeIndex_ = timeIndex;
 
     // Mass weight of the solid, w = rho_s alpha / (rho_s alpha + rho_f (1 - alpha)):
-    // Eq. (A.3.70) is u = w us + (1 - w) u.
+    // Eq. (A.3.70) is u = w us + (1 - w) u; the momentum taken out of the cell is
+    // rho_f (u_before - u_after) V / dt [N].
     scalarField w(a.size(), Zero);
     forAll(u, celli)
     {
@@ -124,11 +149,19 @@ void Foam::fv::couplerSolidReset::correct(volVectorField& U)
             const scalar rhoF = rhoPtr ? (*rhoPtr)[celli] : rhoFluid_;
             const scalar ms = (rhoS[celli] > 0 ? rhoS[celli] : rhoSolid_)*ac;
             const scalar mf = rhoF*(1 - ac);
-            w[celli] = limit_ ? 1 : ms/(ms + mf);
-            u[celli] = w[celli]*us[celli] + (1 - w[celli])*u[celli];
+            const bool full = limit_ || (limitField_ && lim[celli] > 0.5);
+            w[celli] = full ? 1 : ms/(ms + mf);
+            const vector after = w[celli]*us[celli] + (1 - w[celli])*u[celli];
+            removed[celli] += rhoF*(u[celli] - after)*V[celli]/dt;
+            u[celli] = after;
         }
     }
     U.correctBoundaryConditions();
+    if (storeBeforeReset_)
+    {
+        // Tests compare it with rho_f (U.beforeReset - U) V / dt from the written fields.
+        coupler::resetForce(mesh_).writeOpt() = IOobject::AUTO_WRITE;
+    }
 
     if (correctPhi_ && mesh_.foundObject<surfaceScalarField>("phi"))
     {

@@ -51,6 +51,7 @@ __all__ = [
     "inlet_wet_fraction",
     "select_solver",
     "smagorinsky_ck",
+    "write_coupling",
     "write_foam_case",
 ]
 
@@ -445,6 +446,7 @@ def write_foam_case(
     write_format: str = "binary",
     ranks: int | None = None,
     overwrite: bool = False,
+    cut_bed: bool = True,
 ) -> FoamCase:
     """Write the OpenFOAM case of a coupler case into ``dest``.
 
@@ -460,6 +462,10 @@ def write_foam_case(
         MPI ranks to decompose for (default ``coupling.ranks``).
     overwrite
         Replace an existing folder.
+    cut_bed
+        Cut the fixed bed out of the mesh as a staircase (the fluid-only path). A coupled run
+        passes False: the mesh stays the whole box and the bed reaches OpenFOAM as solid at
+        rest through the plugin (``alpha.solid``, ``Us = 0``), as on the native path.
 
     Returns
     -------
@@ -547,7 +553,7 @@ def write_foam_case(
                 "volumeMode": "specific",
                 "injectionRateSuSp": {"U": [[float(v) for v in drive], 0.0]},
             }
-    bed = seal_open_faces_below_bed(case, grid, bed_cells(case, grid))
+    bed = seal_open_faces_below_bed(case, grid, bed_cells(case, grid)) if cut_bed else np.zeros(0, np.int64)
     mesh_steps: list[tuple[str, tuple[str, ...]]] = [("blockMesh", ())]
     if len(bed):
         # the fixed bed leaves the mesh: topoSet marks the fluid cells (all but the bed), subsetMesh
@@ -620,3 +626,91 @@ def write_foam_case(
 def _header(obj: str, location: str) -> dict[str, Any]:
     return {"version": "2.0", "format": "ascii", "class": "dictionary", "location": Quoted(location),
             "object": obj}
+
+
+#: Largest time OpenFOAM may reach in an orchestrated run (s): the orchestrator ends it with STOP.
+ORCHESTRATED_END_TIME = 1.0e9
+
+
+def write_coupling(
+    foam_case: FoamCase,
+    case: Case,
+    *,
+    plugin: str | Path,
+    function_object: dict[str, Any],
+    reset: str | None = "blend",
+    rho_solid: float | None = None,
+) -> None:
+    """Wire the coupler plugin into a written case: the orchestrator drives every step.
+
+    Adds to ``system/controlDict`` the plugin library (``libs``), the exchange function object
+    (``functions { coupler {...} }``), and the stepping of an orchestrated run:
+    ``adjustTimeStep no`` (the step comes in every SOLID message and OpenFOAM applies it with
+    ``Time::setDeltaT``), ``writeControl timeStep`` with no periodic writes (the orchestrator
+    asks for checkpoints), ``endTime`` far away (the orchestrator stops OpenFOAM). With a
+    ``reset``, merges the ``couplerSolidReset`` fvOption into ``constant/fvOptions`` beside any
+    driving-force option and writes ``0/alpha.solid``, ``0/Us``, ``0/rho.solid`` and
+    ``0/limit.solid`` (zero; ``cyclic`` on periodic faces, ``zeroGradient`` elsewhere).
+
+    Parameters
+    ----------
+    foam_case
+        The case of :func:`write_foam_case`.
+    case
+        Its coupler case.
+    plugin
+        Absolute path of ``libcouplerFoam.so``.
+    function_object
+        The ``couplerExchange`` entry (:meth:`coupler.foam.exchange.FoamExchange.function_object`).
+    reset
+        ``blend`` (Eq. (A.3.70)), ``limit`` (U = Us where alpha > 0), ``field`` (per cell, from
+        ``limit.solid``) or None for a fluid-only run (no fvOption, no solid fields).
+    rho_solid
+        Density of a solid cell without its own ``rho.solid`` (kg/m3; default ``grains.density``
+        or 2650).
+    """
+    path = foam_case.path
+    control_path = path / "system" / "controlDict"
+    control = read_foam_file(control_path)
+    body = control.body
+    assert isinstance(body, dict)
+    body["libs"] = [Quoted(str(Path(plugin).resolve()))]
+    body["functions"] = {"coupler": function_object}
+    body["adjustTimeStep"] = "no"
+    body["writeControl"] = "timeStep"
+    body["writeInterval"] = 1_000_000_000
+    body["endTime"] = ORCHESTRATED_END_TIME
+    body["timePrecision"] = 12
+    body["writeFormat"] = "binary"
+    write_foam_file(control_path, control)
+    control_path.chmod(0o600)  # it holds the exchange token
+    if reset is None:
+        return
+    if reset not in ("blend", "limit", "field"):
+        raise CaseError(f"coupling.reset: {reset!r} unknown for OpenFOAM; valid: blend, limit, field")
+    water = case.fluids.water
+    if rho_solid is None:
+        rho_solid = float(case.grains.density) if case.grains is not None else 2650.0
+    options_path = path / "constant" / "fvOptions"
+    options: dict[str, Any] = {}
+    if options_path.is_file():
+        existing = read_foam_file(options_path).body
+        assert isinstance(existing, dict)
+        options.update(existing)
+    options["solidReset"] = {"type": "couplerSolidReset", "rhoSolid": float(rho_solid),
+                             "rhoFluid": float(water.density), "reset": reset, "correctPhi": "false",
+                             "resetMomentum": "last"}
+    write_foam_file(options_path, FoamFile(_header("fvOptions", "constant"), options))
+    periodic = {face: case.boundaries.face(face).type == "periodic" for face in FACES}
+    n = foam_case.grid.n_cells if foam_case.bed_cells is None else len(foam_case.fluid_cells)
+
+    def boundary() -> dict[str, dict[str, Any]]:
+        return {face: {"type": "cyclic" if periodic[face] else "zeroGradient"} for face in FACES}
+
+    for name, cls, dims, value in (
+        ("alpha.solid", "volScalarField", DIMENSIONLESS, 0.0),
+        ("Us", "volVectorField", _DIM_VELOCITY, np.zeros((n, 3))),
+        ("rho.solid", "volScalarField", Dimensions((1, -3, 0, 0, 0, 0, 0)), 0.0),
+        ("limit.solid", "volScalarField", DIMENSIONLESS, 0.0),
+    ):
+        write_field(path / "0" / name, FoamField(name, cls, dims, value, boundary()), binary=True)

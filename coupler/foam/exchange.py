@@ -44,9 +44,11 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import math
 import mmap
 import os
 import re
+import secrets
 import select
 import selectors
 import signal
@@ -79,7 +81,8 @@ DEFAULT_FIELDS: tuple[str, ...] = ("p", "U", "rho", "forceDensity")
 
 _MAGIC = 0x52504C43
 _HEADER = struct.Struct("<IIQQ")
-HELLO, STATE, END, SOLID, STOP = 1, 2, 3, 10, 11
+HELLO, STATE, END, WRITTEN, FIELDS_DATA = 1, 2, 3, 4, 5
+SOLID, STOP, WRITE, FIELDS = 10, 11, 12, 13
 _FATAL = re.compile(r"--> FOAM FATAL (?:IO )?ERROR:?\s*(.*)")
 
 
@@ -99,6 +102,8 @@ class FoamGeometry:
         Field name -> components (1 or 3), in the order OpenFOAM sends them.
     pids : tuple of int
         Process id of each rank.
+    start_time : float
+        OpenFOAM's time when it connected [s] (the start time, or a restart's time folder).
     """
 
     centres: npt.NDArray[np.float64]
@@ -106,6 +111,7 @@ class FoamGeometry:
     n_ranks: int
     field_widths: dict[str, int]
     pids: tuple[int, ...]
+    start_time: float = 0.0
 
     @property
     def n_cells(self) -> int:
@@ -136,6 +142,8 @@ class FoamState:
         Part of it spent waiting for this end's reply (its work and the wake-ups) [s].
     send_seconds : float
         Part of it spent sending the state (blocks while this end is not scheduled to read) [s].
+    nut_max : float
+        Largest LES eddy viscosity of the mesh [m2/s] (0 without a ``nut`` field).
     """
 
     time: float
@@ -146,6 +154,7 @@ class FoamState:
     exchange_seconds: float
     wait_seconds: float = 0.0
     send_seconds: float = 0.0
+    nut_max: float = 0.0
 
 
 @dataclass
@@ -243,6 +252,8 @@ class FoamExchange:
         timeout: float = 30.0,
         fields: Sequence[str] = DEFAULT_FIELDS,
         shared_memory: bool = True,
+        output_fields: Sequence[str] = (),
+        token: str | None = None,
     ) -> None:
         if transport not in TRANSPORTS:
             raise CouplerError(f"coupling.transport: unknown transport {transport!r}; valid: {', '.join(TRANSPORTS)}")
@@ -255,6 +266,12 @@ class FoamExchange:
         self.n_ranks = int(n_ranks)
         self.timeout = float(timeout)
         self.fields = tuple(fields)
+        self.output_fields = tuple(output_fields)
+        # an OpenFOAM word: a letter first (a leading digit would read as a number)
+        self.token = "k" + secrets.token_hex(16) if token is None else str(token)
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", self.token):
+            raise CouplerError("exchange token: a letter, then letters, digits and _ only")
+        self.rejected = 0
         self._process: subprocess.Popen[Any] | None = None
         self._log: Path | None = None
         self._ranks: list[_Rank] = []
@@ -318,6 +335,8 @@ class FoamExchange:
             "timeout": self.timeout,
             "peerPid": os.getpid() if peer_pid is None else int(peer_pid),
             "fields": list(self.fields),
+            **({"outputFields": list(self.output_fields)} if self.output_fields else {}),
+            "token": self.token,
             **({"sharedMemory": Quoted(self.shared_memory_prefix)} if self.shared_memory_prefix else {}),
         }
 
@@ -414,12 +433,18 @@ class FoamExchange:
         elif len(body) != payload - 8:
             raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: truncated exchange message")
         rank.recv_seq += 1
-        meta = _parse_meta(bytes(body[:meta_len]).decode())
+        try:
+            meta = _parse_meta(bytes(body[:meta_len]).decode())
+        except UnicodeDecodeError:
+            raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: malformed exchange message (meta is not "
+                                    "text)") from None
         return mtype, meta, body[meta_len:]
 
-    def _send_message(self, rank: _Rank, mtype: int, parts: Sequence[bytes | memoryview]) -> None:
+    def _send_message(self, rank: _Rank, mtype: int, parts: Sequence[bytes | memoryview], meta: str = "") -> None:
+        meta_bytes = meta.encode()
+        parts = [meta_bytes, *parts] if meta_bytes else list(parts)
         payload = 8 + sum(memoryview(p).nbytes for p in parts)
-        header = _HEADER.pack(_MAGIC, mtype, payload, 0)
+        header = _HEADER.pack(_MAGIC, mtype, payload, len(meta_bytes))
         if self.transport == "file":
             final = Path(self.address) / f"to_of.{rank.rank}.{rank.send_seq}.msg"
             tmp = final.with_name(final.name + ".tmp")
@@ -465,6 +490,9 @@ class FoamExchange:
                 rank = _Rank(rank=r, n_cells=0, cells=np.zeros(0, np.int64), pid=0)
                 mtype, meta, data = self._receive_message(rank, "its first message (HELLO)")
                 hellos[r] = (rank, meta, data) if mtype == HELLO else self._protocol(mtype, HELLO)
+                if not secrets.compare_digest(meta.get("token", ""), self.token):
+                    raise ExternalCodeError(f"{self.address}: HELLO of rank {r} without this run's token "
+                                            "(another process writes into the exchange folder)")
         else:
             assert self._listener is not None
             selector = selectors.DefaultSelector()
@@ -482,10 +510,20 @@ class FoamExchange:
                 if self.transport == "tcp":
                     conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 rank = _Rank(rank=-1, n_cells=0, cells=np.zeros(0, np.int64), pid=0, sock=conn)
-                mtype, meta, data = self._receive_message(rank, "HELLO")
-                if mtype != HELLO:
-                    self._protocol(mtype, HELLO)
-                rank.rank = int(meta["rank"])
+                try:
+                    mtype, meta, data = self._receive_message(rank, "HELLO")
+                    r = int(meta.get("rank", "-1"))
+                    genuine = (mtype == HELLO and secrets.compare_digest(meta.get("token", ""), self.token)
+                               and 0 <= r < self.n_ranks and r not in hellos)
+                except (ExternalCodeError, ValueError, UnicodeDecodeError):
+                    self._check_process()
+                    genuine = False
+                if not genuine:
+                    # not OpenFOAM (no token, a garbled or a repeated HELLO): drop it, wait on
+                    conn.close()
+                    self.rejected += 1
+                    continue
+                rank.rank = r
                 hellos[rank.rank] = (rank, meta, data)
             selector.close()
         n_global = int(next(iter(hellos.values()))[1]["nGlobalCells"])
@@ -520,7 +558,8 @@ class FoamExchange:
         self._sparse = {name for name, w in widths.items() if w.endswith("s")}
         self._geometry = FoamGeometry(centres=centres, volumes=volumes, n_ranks=self.n_ranks,
                                       field_widths={name: int(w.rstrip("s")) for name, w in widths.items()},
-                                      pids=tuple(pids))
+                                      pids=tuple(pids),
+                                      start_time=float(hellos[0][1].get("time", "0") or 0.0))
         return self._geometry
 
     @staticmethod
@@ -528,7 +567,8 @@ class FoamExchange:
         raise ExternalCodeError(f"OpenFOAM sent message type {got}, coupler expected {expected}")
 
     def send_solid(self, alpha: npt.ArrayLike, solid_velocity: npt.ArrayLike,
-                   solid_density: npt.ArrayLike | None = None) -> None:
+                   solid_density: npt.ArrayLike | None = None, solid_limit: npt.ArrayLike | None = None,
+                   delta_t: float | None = None) -> None:
         """Send the solid of the next step to every rank.
 
         Parameters
@@ -541,6 +581,12 @@ class FoamExchange:
             Density of the grain in each solid cell [kg/m3] (grains of several densities): the
             reset (Eq. (A.3.70)) weights with it instead of the fvOption's ``rhoSolid``. Read
             only where alpha > 0, where it must be > 0.
+        solid_limit : array (N,), optional
+            1 where the reset is the limit ``U = Us``, 0 where it is the blend of Eq. (A.3.70)
+            (read where alpha > 0; the fvOption must run with ``reset field``).
+        delta_t : float, optional
+            Size of the next step [s]: OpenFOAM applies it with ``Time::setDeltaT`` before the
+            step (the case must run with ``adjustTimeStep no``). None keeps OpenFOAM's step.
 
         Notes
         -----
@@ -560,21 +606,88 @@ class FoamExchange:
             rho_s = np.broadcast_to(np.asarray(solid_density, dtype=np.float64), a.shape)
             if not np.all(rho_s[a > 0] > 0):
                 raise CouplerError("send_solid: solid_density must be > 0 kg/m3 in every cell with alpha > 0")
+        limit = None
+        if solid_limit is not None:
+            limit = np.broadcast_to(np.asarray(solid_limit, dtype=np.float64), a.shape)
+        meta = []
+        if delta_t is not None:
+            if not (math.isfinite(delta_t) and delta_t > 0):
+                raise CouplerError(f"send_solid: delta_t must be a finite number > 0 s, got {delta_t}")
+            meta.append(f"deltaT {float(delta_t)!r}")
+        meta.append(f"density {int(rho_s is not None)} limit {int(limit is not None)}")
         # Sparse: count, local cell indices, alpha, Us of the cells with alpha > 0 (the others are fluid).
         for rank in self._ranks:
             local = np.flatnonzero(a[rank.cells] > 0) if self.n_ranks > 1 else np.flatnonzero(a > 0)
             cells = rank.cells[local] if self.n_ranks > 1 else local
             parts: list[bytes | memoryview] = [np.int64(local.size).tobytes(), local.astype(np.int64).tobytes(),
                                                a[cells].tobytes(), us[cells].tobytes()]
-            if rho_s is not None and local.size:
+            if rho_s is not None:
                 parts.append(np.ascontiguousarray(rho_s[cells]).tobytes())
-            self._send_message(rank, SOLID, parts)
+            if limit is not None:
+                parts.append(np.ascontiguousarray(limit[cells]).tobytes())
+            self._send_message(rank, SOLID, parts, " ".join(meta))
 
     def stop(self) -> None:
         """Ask OpenFOAM to write its fields and end (instead of the next :meth:`send_solid`)."""
         self._require_geometry()
         for rank in self._ranks:
             self._send_message(rank, STOP, [])
+
+    def request_write(self) -> tuple[float, str]:
+        """Ask OpenFOAM to write its time folder now (a checkpoint); wait until it has.
+
+        Call it where OpenFOAM waits for the next solid (after :meth:`accept` or :meth:`receive`).
+
+        Returns
+        -------
+        (float, str)
+            The time written [s] and the name of its folder (``processor*/<name>`` in parallel).
+        """
+        self._require_geometry()
+        for rank in self._ranks:
+            self._send_message(rank, WRITE, [])
+        written: tuple[float, str] | None = None
+        for rank in self._ranks:
+            mtype, meta, _ = self._receive_message(rank, "the written time folder (WRITTEN)")
+            if mtype != WRITTEN:
+                self._protocol(mtype, WRITTEN)
+            try:
+                written = (float(meta["time"]), meta["timeName"])
+            except (KeyError, ValueError):
+                raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: malformed WRITTEN message") from None
+        assert written is not None
+        return written
+
+    def request_fields(self) -> dict[str, npt.NDArray[np.float64]]:
+        """The ``output_fields`` of every cell now (global cell order); a field the solver lacks is absent.
+
+        Call it where OpenFOAM waits for the next solid; it costs one round trip.
+        """
+        geo = self._require_geometry()
+        for rank in self._ranks:
+            self._send_message(rank, FIELDS, [])
+        out: dict[str, npt.NDArray[np.float64]] = {}
+        for rank in self._ranks:
+            mtype, meta, data = self._receive_message(rank, "the output fields (FIELDS_DATA)")
+            if mtype != FIELDS_DATA:
+                self._protocol(mtype, FIELDS_DATA)
+            raw = np.frombuffer(data, dtype=np.uint8)
+            offset = 0
+            try:
+                for item in meta.get("fields", "").split():
+                    name, width = item.split(":")[0], int(item.split(":")[1])
+                    k = rank.n_cells * width
+                    values = raw[offset:offset + 8 * k].view(np.float64).reshape((rank.n_cells,) + ((width,) if
+                                                                                                    width > 1 else ()))
+                    if name not in out:
+                        out[name] = np.zeros((geo.n_cells,) + values.shape[1:])
+                    out[name][rank.cells] = values
+                    offset += 8 * k
+            except (ValueError, IndexError):
+                raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: malformed FIELDS_DATA message") from None
+            if offset != raw.size:
+                raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: fields of {raw.size} bytes, expected {offset}")
+        return out
 
     def receive(self) -> FoamState | None:
         """Wait for the state after the next step; ``None`` when OpenFOAM reached its end time.
@@ -606,34 +719,48 @@ class FoamExchange:
             exchange = max(exchange, float(meta.get("exchangeSeconds", 0.0)))
             wait = max(wait, float(meta.get("waitSeconds", 0.0)))
             send = max(send, float(meta.get("sendSeconds", 0.0)))
-            raw = np.frombuffer(data, dtype=np.uint8)
-            offset = 0
-            for name, w in geo.field_widths.items():
-                if name in self._sparse:
-                    # count, local cell indices, values: only the cells with alpha.solid > 0
-                    m = int(raw[offset:offset + 8].view(np.int64)[0])
-                    local = raw[offset + 8:offset + 8 + 8 * m].view(np.int64)
-                    offset += 8 + 8 * m
-                    vals = raw[offset:offset + 8 * m * w].view(np.float64).reshape((m,) + fields[name].shape[1:])
-                    fields[name][rank.cells[local]] = vals
-                    offset += 8 * m * w
-                    continue
-                k = rank.n_cells * w
-                chunk = raw[offset:offset + 8 * k].view(np.float64)
-                if self.n_ranks == 1:
-                    fields[name] = chunk.reshape(fields[name].shape)
-                else:
-                    fields[name][rank.cells] = chunk.reshape((rank.n_cells,) + fields[name].shape[1:])
-                offset += 8 * k
+            try:
+                offset, raw = self._unpack_state(rank, data, fields)
+            except (ValueError, IndexError, TypeError):
+                raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: malformed state message (array sizes)") from None
             if offset != raw.size:
                 raise ExternalCodeError(f"OpenFOAM rank {rank.rank}: state of {raw.size} bytes, expected {offset}")
         if ended:
             if ended != self.n_ranks:
                 raise ExternalCodeError(f"{ended} of {self.n_ranks} OpenFOAM ranks ended, the others did not")
             return None
-        return FoamState(time=float(meta0["time"]), delta_t=float(meta0["deltaT"]),
-                         time_index=int(meta0["timeIndex"]), fields=fields, step_seconds=step,
-                         exchange_seconds=exchange, wait_seconds=wait, send_seconds=send)
+        try:
+            return FoamState(time=float(meta0["time"]), delta_t=float(meta0["deltaT"]),
+                             time_index=int(meta0["timeIndex"]), fields=fields, step_seconds=step,
+                             exchange_seconds=exchange, wait_seconds=wait, send_seconds=send,
+                             nut_max=float(meta0.get("nutMax", 0.0)))
+        except (KeyError, ValueError):
+            raise ExternalCodeError("OpenFOAM sent a malformed state message (meta without time/deltaT)") from None
+
+    def _unpack_state(self, rank: _Rank, data: memoryview,
+                      fields: dict[str, npt.NDArray[np.float64]]) -> tuple[int, npt.NDArray[np.uint8]]:
+        """Copy one rank's state arrays into ``fields``; returns (bytes used, the raw bytes)."""
+        geo = self._require_geometry()
+        raw = np.frombuffer(data, dtype=np.uint8)
+        offset = 0
+        for name, w in geo.field_widths.items():
+            if name in self._sparse:
+                # count, local cell indices, values: only the cells with alpha.solid > 0
+                m = int(raw[offset:offset + 8].view(np.int64)[0])
+                local = raw[offset + 8:offset + 8 + 8 * m].view(np.int64)
+                offset += 8 + 8 * m
+                vals = raw[offset:offset + 8 * m * w].view(np.float64).reshape((m,) + fields[name].shape[1:])
+                fields[name][rank.cells[local]] = vals
+                offset += 8 * m * w
+                continue
+            k = rank.n_cells * w
+            chunk = raw[offset:offset + 8 * k].view(np.float64)
+            if self.n_ranks == 1:
+                fields[name] = chunk.reshape(fields[name].shape)
+            else:
+                fields[name][rank.cells] = chunk.reshape((rank.n_cells,) + fields[name].shape[1:])
+            offset += 8 * k
+        return offset, raw
 
     def _require_geometry(self) -> FoamGeometry:
         if self._geometry is None:

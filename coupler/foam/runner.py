@@ -25,6 +25,7 @@ __all__ = [
     "fatal_error_message",
     "foam_environment",
     "have_openfoam",
+    "mpirun_prefix",
     "run_foam_program",
     "run_solver",
     "set_decomposition",
@@ -85,6 +86,42 @@ def fatal_error_message(log_text: str) -> str | None:
     return re.sub(r"\s+", " ", text).strip() or "FOAM FATAL ERROR (no message)"
 
 
+def mpirun_prefix(ranks: int, env: dict[str, str] | None = None) -> list[str]:
+    """``mpirun -np N`` and its options for OpenFOAM's ranks on this host.
+
+    The ranks talk over shared memory (``btl self,vader``) and MPI's own wiring (``oob``) stays
+    on the loopback interface, so a single-host run needs no network and opens no port outside
+    the machine. For ranks on several hosts set ``COUPLER_MPI_INTERFACE`` to the interface the
+    hosts share (e.g. ``eth0``: TCP joins the byte transfer layers, both layers use it) and
+    ``COUPLER_MPI_HOSTFILE`` to an Open MPI hostfile; the exchange then needs a transport every
+    rank reaches (``file`` through a shared folder, without shared memory).
+    No core binding (the ranks may share cores with other work) and ranks yield while waiting.
+
+    Raises
+    ------
+    CouplerError
+        Without ``mpirun`` on the OpenFOAM PATH.
+    """
+    env = foam_environment() if env is None else env
+    mpirun = shutil.which("mpirun", path=env.get("PATH"))
+    if mpirun is None:
+        raise CouplerError("mpirun: not found; install openmpi-bin (a dependency of Debian's openfoam)")
+    interface = os.environ.get("COUPLER_MPI_INTERFACE", "lo")
+    btl = "self,vader" if interface == "lo" else "self,vader,tcp"
+    mpi = [mpirun, "-np", str(ranks), "--bind-to", "none", "--mca", "mpi_yield_when_idle", "1",
+           "--mca", "btl", btl, "--mca", "oob_tcp_if_include", interface]
+    if interface != "lo":
+        mpi += ["--mca", "btl_tcp_if_include", interface]
+    hostfile = os.environ.get("COUPLER_MPI_HOSTFILE")
+    if hostfile:
+        mpi += ["--hostfile", hostfile]
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        mpi.append("--allow-run-as-root")
+    if ranks > (os.cpu_count() or 1):
+        mpi.append("--oversubscribe")
+    return mpi
+
+
 def run_foam_program(
     program: str,
     case_dir: str | Path,
@@ -124,16 +161,7 @@ def run_foam_program(
         raise CouplerError(f"{program}: OpenFOAM program not found on the OpenFOAM PATH; run 'coupler setup'")
     cmd = [exe, "-case", str(case), *args]
     if mpi_ranks > 1:
-        mpirun = shutil.which("mpirun", path=env.get("PATH"))
-        if mpirun is None:
-            raise CouplerError("mpirun: not found; install openmpi-bin (a dependency of Debian's openfoam)")
-        # no core binding (the ranks may share cores with other work) and yield while waiting
-        mpi = [mpirun, "-np", str(mpi_ranks), "--bind-to", "none", "--mca", "mpi_yield_when_idle", "1"]
-        if hasattr(os, "geteuid") and os.geteuid() == 0:
-            mpi.append("--allow-run-as-root")
-        if mpi_ranks > (os.cpu_count() or 1):
-            mpi.append("--oversubscribe")
-        cmd = [*mpi, *cmd, "-parallel"]
+        cmd = [*mpirun_prefix(mpi_ranks, env), *cmd, "-parallel"]
     log = case / (log_name or f"log.{program}")
     with open(log, "wb") as fh:
         try:

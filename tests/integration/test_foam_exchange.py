@@ -291,3 +291,38 @@ def test_two_ranks_one_connection_each_with_the_cell_mapping(plugin: Path, tmp_p
             if proc.poll() is None:
                 proc.kill()
     assert steps == 3
+
+
+def test_a_connection_without_the_token_is_dropped(plugin: Path, tmp_path: Path) -> None:
+    """Another local process connecting first (garbage, then a HELLO without the token) cannot take
+    OpenFOAM's place: both are dropped, OpenFOAM's connection is accepted and the run works."""
+    import socket
+    import struct
+
+    with FoamExchange("unix", tmp_path / "run", timeout=20.0) as ex:
+        case = write_box_case(tmp_path / "case", (6, 6, 6), (0.06, 0.06, 0.06), plugin, steps=2, water_level=0.04,
+                              function_object=ex.function_object_text(plugin))
+        intruders = []
+        for payload in (b"GET / HTTP/1.0\r\n\r\n" + b"x" * 64,
+                        struct.pack("<IIQQ", 0x52504C43, 1, 8 + 30, 30) + b"rank 0 nProcs 1 nCells 1 token ".ljust(30)):
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.connect(ex.address)
+            s.sendall(payload)
+            intruders.append(s)
+        proc, log = _start(case.root)
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            assert geo.n_cells == 216 and ex.rejected == 2
+            alpha, us = np.zeros(geo.n_cells), np.zeros((geo.n_cells, 3))
+            steps = 0
+            ex.send_solid(alpha, us)
+            while ex.receive() is not None:
+                steps += 1
+                ex.send_solid(alpha, us)
+            assert proc.wait(timeout=30) == 0 and steps == 2
+        finally:
+            for s in intruders:
+                s.close()
+            if proc.poll() is None:
+                proc.kill()

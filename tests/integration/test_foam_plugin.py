@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coupler.foam.dictionary import Dimensions
 from coupler.foam.exchange import FoamExchange
-from coupler.foam.fields import read_field
+from coupler.foam.fields import FoamField, read_field, write_field
 from coupler.foam.setup import plugin_library_path, plugin_sources_hash, plugin_status
 from tests.integration.foam_box_case import BoxCase, foam_env, require_openfoam, run_foam, write_box_case
 
@@ -107,12 +108,50 @@ def test_limit_reset_takes_the_solid_velocity_in_partly_covered_cells(plugin: Pa
     assert np.min(np.abs(u[block, 0] - u_pred[block, 0])) > 0.01  # the reset moved it
 
 
+def test_reset_force_is_the_momentum_the_reset_took_out(plugin: Path, tmp_path: Path) -> None:
+    """resetForce = rho_f (U* - U) V / dt per cell, U from Eq. (A.3.70) applied to U* (the last corrector).
+
+    The expected value is formed here from the written fields (U.beforeReset, U, alpha.water), not
+    from the plugin's code: the blend in one block (alpha = 0.5) and, with ``reset field``, the
+    limit U = Us in another block whose ``limit.solid`` is 1.
+    """
+    shape, length = (10, 10, 10), (0.1, 0.1, 0.1)
+    dt = 1e-3
+    case = BoxCase(tmp_path, shape, length)
+    blend = _block(case, (0.03, 0.05, 0.04), 0.015)
+    limit = _block(case, (0.07, 0.05, 0.04), 0.015)
+    alpha = np.where(blend | limit, 0.5, 0.0)
+    us = np.zeros((case.n_cells, 3))
+    us[blend | limit] = (0.1, 0.0, -0.05)
+    case = write_box_case(tmp_path, shape, length, plugin, alpha_solid=alpha, solid_velocity=us, dt=dt,
+                          water_level=0.08, initial_velocity=(0.02, 0.01, 0.0), store_before_reset=True,
+                          rho_solid=RHO_SOLID, rho_fluid=RHO_WATER, reset="field")
+    write_field(case.root / "0/limit.solid", FoamField("limit.solid", "volScalarField", Dimensions((0,) * 7),
+                                                       limit.astype(float), {"walls": {"type": "zeroGradient"}}))
+    assert run_foam(case).returncode == 0, (case.root / "log.interFoam").read_text()[-2000:]
+    u, u_pred, removed = _latest(case, "U"), _latest(case, "U.beforeReset"), _latest(case, "resetForce")
+    water = _latest(case, "alpha.water")[:, None]
+    rho_f = water * RHO_WATER + (1 - water) * RHO_AIR
+    a = alpha[:, None]
+    blended = (RHO_SOLID * a * us + rho_f * (1 - a) * u_pred) / (RHO_SOLID * a + rho_f * (1 - a))
+    assert np.max(np.abs(u[blend] - blended[blend])) <= 1e-10  # Eq. (A.3.70) where limit.solid = 0
+    assert np.max(np.abs(u[limit] - us[limit])) <= 1e-10  # U = Us where limit.solid = 1
+    expected = rho_f * (u_pred - u) * case.cell_volume / dt
+    scale = float(np.max(np.abs(expected)))
+    # 1e-10 of the largest: both sides are the same doubles up to the division's round-off
+    assert np.max(np.abs(removed - expected)) <= 1e-10 * scale
+    assert np.all(removed[~(blend | limit)] == 0.0)
+    # non-trivial: the limit block loses more momentum than the blend block
+    assert scale > 1e-3
+    assert np.abs(removed[limit, 0]).sum() > np.abs(removed[blend, 0]).sum()
+
+
 def test_unknown_reset_mode_is_a_fatal_error(plugin: Path, tmp_path: Path) -> None:
     case = write_box_case(tmp_path, (4, 4, 4), (0.1, 0.1, 0.1), plugin, water_level=0.08, reset="sharp")
     result = run_foam(case)
     log = (case.root / "log.interFoam").read_text()
     assert result.returncode != 0
-    assert "reset 'sharp' unknown (valid: blend limit)" in log
+    assert "reset 'sharp' unknown (valid: blend limit field)" in log
 
 
 def test_per_cell_solid_density_sent_by_the_exchange(plugin: Path, tmp_path: Path) -> None:

@@ -1,0 +1,297 @@
+"""OpenFOAM as a fluid participant (``coupler.foam.participant``), with the real OpenFOAM v1912.
+
+- a held sphere in still water, interFoam with a free surface above it and pimpleFoam: the
+  exchange force ``sum(reset_force) - g sum(alpha rho_f V)`` and the stress form
+  ``sum(alpha f V)`` equal the buoyancy ``rho_f g V`` within 1 %;
+- the step the orchestrator sets (``Time::setDeltaT`` from the solid message) is the step taken;
+- the lattice order: what is written in (i, j, k) order reaches the cell at that lattice point;
+- 2 MPI ranks give the reset force of 1 rank;
+- a killed (SIGKILL) or stopped (SIGSTOP) solver is one line within the timeout;
+- a checkpoint (get_state / set_state) continues as the run that was not interrupted.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coupler.case import Case, loads_case
+from coupler.coupling.participant import Lattice
+from coupler.errors import ExternalCodeError
+from coupler.foam.exchange import FoamGeometry
+from coupler.foam.fields import read_field
+from coupler.foam.participant import LATTICE_TOLERANCE, FoamParticipant, _lattice_order, box_lattice
+from coupler.foam.setup import plugin_library_path
+from tests.integration.foam_box_case import require_openfoam
+
+pytestmark = pytest.mark.openfoam
+
+RHO_WATER = 998.2  # kg/m3, the case default
+G = 9.81  # m/s2
+RADIUS = 0.02  # m: 8 cells per diameter at 5 mm cells
+CENTRE = (0.04, 0.04, 0.04)  # m
+
+
+@pytest.fixture(scope="module")
+def plugin() -> Path:
+    require_openfoam()
+    return plugin_library_path()
+
+
+def _case(*, free_surface: bool, ranks: int = 1, reset: str = "limit", timeout: float = 20.0,
+          extra: str = "") -> Case:
+    """A closed 0.08 x 0.08 x 0.12 m box of 5 mm cells (16 x 16 x 24), water to 0.09 m or full."""
+    fluid = 'free_surface = true\nwater_depth = 0.09\n' if free_surface else ""
+    return loads_case(f"""
+name = "held_sphere"
+[domain]
+lower = [0.0, 0.0, 0.0]
+upper = [0.08, 0.08, 0.12]
+cell_size = 0.005
+[fluid]
+{fluid}pressure_tolerance = 1e-9
+[time]
+end = 1.0
+cfl = 0.5
+[coupling]
+fluid = "openfoam"
+ranks = {ranks}
+reset = "{reset}"
+timeout = {timeout}
+{extra}
+""")
+
+
+def _sphere_fraction(lattice: Lattice, centre: tuple[float, float, float], radius: float,
+                     n_sub: int = 10) -> np.ndarray:
+    """alpha of a sphere on the lattice by n_sub^3 midpoint samples per cell (independent of the plugin).
+
+    At 8 cells per diameter, 10^3 samples put the sampled volume within 0.1 % of 4/3 pi r^3
+    (checked in the test), well inside the 1 % of the buoyancy tolerance.
+    """
+    axes = [lattice.axis(a) for a in range(3)]
+    alpha = np.zeros(lattice.shape)
+    offsets = ((np.arange(n_sub) + 0.5) / n_sub - 0.5)
+    near = [np.flatnonzero(np.abs(axes[a] - centre[a]) < radius + lattice.spacing[a]) for a in range(3)]
+    for i in near[0]:
+        for j in near[1]:
+            for k in near[2]:
+                x = axes[0][i] + offsets * lattice.spacing[0] - centre[0]
+                y = axes[1][j] + offsets * lattice.spacing[1] - centre[1]
+                z = axes[2][k] + offsets * lattice.spacing[2] - centre[2]
+                r2 = x[:, None, None] ** 2 + y[None, :, None] ** 2 + z[None, None, :] ** 2
+                alpha[i, j, k] = np.mean(r2 < radius * radius)
+    return alpha
+
+
+def _hold_sphere(fluid: FoamParticipant) -> np.ndarray:
+    lattice = fluid.cell_lattice()
+    alpha = _sphere_fraction(lattice, CENTRE, RADIUS)
+    fluid.write("solid_fraction", {"cell": alpha})
+    fluid.write("solid_velocity", {"cell": np.zeros(lattice.shape + (3,))})
+    fluid.write("solid_density", {"cell": np.where(alpha > 0, 2650.0, 0.0)})
+    return alpha
+
+
+@pytest.mark.parametrize("free_surface", [True, False], ids=["interFoam", "pimpleFoam"])
+def test_held_sphere_in_still_water_feels_its_buoyancy(plugin: Path, tmp_path: Path, free_surface: bool) -> None:
+    case = _case(free_surface=free_surface)
+    with FoamParticipant(tmp_path, plugin=plugin) as fluid:
+        fluid.initialize(case)
+        assert fluid.foam_case is not None
+        assert fluid.foam_case.solver == ("interFoam" if free_surface else "pimpleFoam")
+        lattice = fluid.cell_lattice()
+        alpha = _hold_sphere(fluid)
+        volume = 4.0 / 3.0 * math.pi * RADIUS**3
+        sampled = float(alpha.sum()) * lattice.cell_volume
+        assert abs(sampled / volume - 1.0) < 1e-3  # the sampling's own error (docstring)
+        g = np.array(case.domain.gravity)
+        for _ in range(5):
+            fluid.advance(1e-3)
+        reset = fluid.read("reset_force")["cell"]
+        rho = fluid.read("fluid_density")["cell"]
+        f = fluid.read("force_density")["cell"]
+        V = lattice.cell_volume
+        exchange = reset.reshape(-1, 3).sum(axis=0) - g * float(np.sum(alpha * rho) * V)
+        stress = np.sum((alpha * V)[..., None] * f, axis=(0, 1, 2))
+        buoyancy = RHO_WATER * G * volume
+        print(f"\n{fluid.foam_case.solver}: exchange force {exchange} N, stress form {stress} N, "
+              f"rho_f g V = {buoyancy:.6g} N")
+        # 1 %: the acceptance criterion; the sampled volume contributes 0.1 % of it
+        assert abs(exchange[2] / buoyancy - 1.0) < 0.01
+        assert np.max(np.abs(exchange[:2])) < 0.01 * buoyancy
+        assert abs(stress[2] / buoyancy - 1.0) < 0.01
+        # the fluid density the reset used is the water's in the (submerged) sphere
+        assert np.allclose(rho[alpha > 0], RHO_WATER, rtol=1e-6, atol=0.0)
+
+
+def test_the_orchestrator_sets_every_step(plugin: Path, tmp_path: Path) -> None:
+    case = _case(free_surface=True)
+    with FoamParticipant(tmp_path, plugin=plugin) as fluid:
+        fluid.initialize(case)
+        _hold_sphere(fluid)
+        expected = 0.0
+        for dt in (1e-3, 2.5e-4, 7.3e-4):
+            t = fluid.advance(dt)
+            expected += dt
+            assert fluid.state is not None and fluid.state.delta_t == dt  # the step taken is the one asked
+            assert t == expected  # the same float sum as OpenFOAM's Time::operator++
+        assert fluid.time == pytest.approx(1.98e-3, rel=1e-15, abs=0.0)
+        # the Courant limit of the native rule: cfl / max(sum |u_a| / h_a), capped by sqrt(h / g)
+        u = fluid.read("cell_velocity")
+        rate = float(np.max(np.abs(u) @ (1.0 / fluid.cell_lattice().spacing)))
+        limits = [math.sqrt(0.005 / G)] + ([1.0 / rate] if rate > 0 else [])
+        assert fluid.stable_dt() == pytest.approx(0.5 * min(limits), rel=1e-12)
+
+
+def test_lattice_order_round_trip(plugin: Path, tmp_path: Path) -> None:
+    case = _case(free_surface=False)
+    with FoamParticipant(tmp_path, plugin=plugin) as fluid:
+        fluid.initialize(case)
+        lattice = fluid.cell_lattice()
+        assert fluid.lattices()["cell"] is lattice
+        assert lattice.shape == (16, 16, 24) and lattice.component is None
+        assert lattice.order is not None and fluid.geometry is not None
+        # the lattice point of each OpenFOAM cell is that cell's centre, as OpenFOAM sent it
+        ijk = np.stack(np.unravel_index(lattice.order, lattice.shape), axis=1)
+        points = lattice.origin + ijk * lattice.spacing
+        assert np.max(np.abs(points - fluid.geometry.centres) / lattice.spacing) <= LATTICE_TOLERANCE
+        # a solid velocity that encodes (i, j, k), limit reset in a block: the cells read it back
+        i, j, k = np.meshgrid(*(np.arange(n) for n in lattice.shape), indexing="ij")
+        pattern = np.stack([i, j, k], axis=-1) * 1e-3
+        block = (np.abs(i - 8) < 4) & (np.abs(j - 8) < 4) & (np.abs(k - 6) < 4)
+        fluid.write("solid_fraction", {"cell": block.astype(float)})
+        fluid.write("solid_velocity", {"cell": pattern})
+        fluid.advance(1e-4)
+        u = fluid.read("cell_velocity")
+        assert u.shape == lattice.shape + (3,)
+        assert np.max(np.abs(u[block] - pattern[block])) <= 1e-12
+        # and OpenFOAM's own field file holds, cell by cell, the fraction written at its centre
+        state = fluid.get_state()
+        written = read_field(fluid.foam_case.path / state["time_folder"] / "alpha.solid")  # type: ignore[union-attr]
+        foam_alpha = written.internal_values(lattice.size)
+        assert np.array_equal(foam_alpha, block.reshape(-1)[lattice.order].astype(float))
+
+
+def test_a_mesh_off_the_lattice_is_refused() -> None:
+    case = _case(free_surface=False)
+    lattice = box_lattice(case)
+    ijk = np.stack(np.unravel_index(np.arange(lattice.size), lattice.shape), axis=1)
+    centres = lattice.origin + ijk * lattice.spacing
+    volumes = np.full(lattice.size, lattice.cell_volume)
+    good = FoamGeometry(centres=centres, volumes=volumes, n_ranks=1, field_widths={}, pids=(0,))
+    assert np.array_equal(_lattice_order(lattice, good, "box"), np.arange(lattice.size))
+    shifted = centres.copy()
+    shifted[7, 0] += 1e-6 * lattice.spacing[0]  # 1e-6 of a cell: far above the 1e-9 tolerance
+    with pytest.raises(ExternalCodeError, match="not the case's box lattice"):
+        _lattice_order(lattice, FoamGeometry(centres=shifted, volumes=volumes, n_ranks=1, field_widths={},
+                                             pids=(0,)), "box")
+    twice = centres.copy()
+    twice[1] = twice[0]
+    with pytest.raises(ExternalCodeError, match="share one lattice location"):
+        _lattice_order(lattice, FoamGeometry(centres=twice, volumes=volumes, n_ranks=1, field_widths={},
+                                             pids=(0,)), "box")
+
+
+def _moving_sphere_reset_force(plugin: Path, folder: Path, ranks: int) -> np.ndarray:
+    case = _case(free_surface=True, ranks=ranks, reset="blend")
+    with FoamParticipant(folder, plugin=plugin) as fluid:
+        fluid.initialize(case)
+        lattice = fluid.cell_lattice()
+        alpha = _sphere_fraction(lattice, CENTRE, RADIUS)
+        us = np.zeros(lattice.shape + (3,))
+        us[alpha > 0] = (0.05, 0.0, 0.01)
+        fluid.write("solid_fraction", {"cell": alpha})
+        fluid.write("solid_velocity", {"cell": us})
+        sums = []
+        for _ in range(3):
+            fluid.advance(1e-3)
+            sums.append(fluid.read("reset_force")["cell"].reshape(-1, 3).sum(axis=0))
+    return np.array(sums)
+
+
+def test_two_ranks_give_the_reset_force_of_one(plugin: Path, tmp_path: Path) -> None:
+    serial = _moving_sphere_reset_force(plugin, tmp_path / "serial", 1)
+    parallel = _moving_sphere_reset_force(plugin, tmp_path / "parallel", 2)
+    print(f"\nreset force, 1 rank: {serial[-1]} N, 2 ranks: {parallel[-1]} N")
+    # the sphere moving through still water takes momentum out: rho_f (0 - u_s) V / dt order of magnitude
+    assert np.all(serial[:, 0] < 0)
+    # 1e-3 of the largest component: the ranks' GAMG solves stop at the same tolerance (1e-9 Pa
+    # absolute, relTol 0.01 on the non-final correctors) from different iterates, as the
+    # serial/parallel agreement of tests/integration/test_foam_cases.py
+    scale = float(np.max(np.abs(serial)))
+    assert np.max(np.abs(parallel - serial)) <= 1e-3 * scale
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGSTOP], ids=["SIGKILL", "SIGSTOP"])
+def test_a_dead_or_silent_solver_is_one_line_within_the_timeout(plugin: Path, tmp_path: Path,
+                                                                 how: signal.Signals) -> None:
+    timeout = 3.0
+    case = _case(free_surface=False, timeout=timeout)
+    fluid = FoamParticipant(tmp_path, plugin=plugin)
+    try:
+        fluid.initialize(case)
+        _hold_sphere(fluid)
+        fluid.advance(1e-3)
+        assert fluid.geometry is not None
+        os.kill(fluid.geometry.pids[0], how)
+        started = time.monotonic()
+        with pytest.raises(ExternalCodeError) as info:
+            fluid.advance(1e-3)
+        elapsed = time.monotonic() - started
+    finally:
+        fluid.finalize()
+    message = str(info.value)
+    print(f"\n{how.name}: {elapsed:.2f} s: {message}")
+    assert "\n" not in message
+    # the stop is noticed by the 0.2 s polls of the exchange; the silence after the timeout
+    assert elapsed < (1.0 if how == signal.SIGKILL else timeout + 1.0)
+    assert ("SIGKILL" in message and "log" in message) if how == signal.SIGKILL else "silent" in message
+    assert fluid._process is None  # finalize reaped the process group
+    with pytest.raises(ProcessLookupError):
+        os.kill(fluid.geometry.pids[0], 0)
+    fluid.finalize()  # idempotent
+
+
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_checkpoint_continues_as_the_uninterrupted_run(plugin: Path, tmp_path: Path, ranks: int) -> None:
+    case = _case(free_surface=True, ranks=ranks, reset="blend")
+    with FoamParticipant(tmp_path, plugin=plugin) as fluid:
+        fluid.initialize(case)
+        lattice = fluid.cell_lattice()
+        alpha = _sphere_fraction(lattice, CENTRE, RADIUS)
+        us = np.zeros(lattice.shape + (3,))
+        us[alpha > 0] = (0.05, 0.0, 0.0)
+        fluid.write("solid_fraction", {"cell": alpha})
+        fluid.write("solid_velocity", {"cell": us})
+        for _ in range(2):
+            fluid.advance(1e-3)
+        saved = fluid.get_state()
+        assert saved["time"] == fluid.time
+        first = []
+        for dt in (1e-3, 5e-4):
+            fluid.advance(dt)
+            first.append((fluid.read("cell_velocity"), fluid.read("pressure"), fluid.read("reset_force")["cell"]))
+        fluid.set_state(saved)
+        assert fluid.time == saved["time"]
+        again = []
+        for dt in (1e-3, 5e-4):
+            fluid.advance(dt)
+            again.append((fluid.read("cell_velocity"), fluid.read("pressure"), fluid.read("reset_force")["cell"]))
+    for (u1, p1, r1), (u2, p2, r2) in zip(first, again, strict=True):
+        du = np.max(np.abs(u1 - u2))
+        dp = np.max(np.abs(p1 - p2))
+        dr = np.max(np.abs(r1 - r2))
+        print(f"\nranks {ranks}: restart differs by |U| {du:.3g} m/s, p {dp:.3g} Pa, reset force {dr:.3g} N")
+        # The time folder is binary (bit-exact) and holds all of the solver's state (U, p_rgh,
+        # alpha.water, phi, alphaPhi0): the restart repeats the same arithmetic, so nothing but
+        # round-off may differ: 1e-12 of the largest velocity, pressure and force
+        assert du <= 1e-12 * np.max(np.abs(u1))
+        assert dp <= 1e-12 * np.max(np.abs(p1))
+        assert dr <= 1e-12 * np.max(np.abs(r1))
