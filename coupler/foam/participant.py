@@ -496,6 +496,8 @@ class FoamParticipant(FluidParticipant):
         body["startFrom"] = "startTime"
         body["startTime"] = name
         write_foam_file(control_path, control)
+        if self.foam_case.free_surface:
+            self._skip_initial_flux_projection()
         self._start_solver()
         assert self.geometry is not None
         if abs(self.geometry.start_time - written_time) > 1e-12 * max(1.0, abs(written_time)):
@@ -511,6 +513,25 @@ class FoamParticipant(FluidParticipant):
         u = self._pull()["U"]
         self.state = FoamState(time=self.time, delta_t=0.0, time_index=0, fields={"U": u}, step_seconds=0.0,
                                exchange_seconds=0.0)
+
+    def _skip_initial_flux_projection(self) -> None:
+        """Make interFoam's start-up ``CorrectPhi`` a no-op for a restart.
+
+        interFoam projects the face flux at every start (a ``pcorr`` solve). From a checkpoint
+        the flux read back is the projection's own (binary, exact); the start-up projection
+        would move it by the continuity error it still carries, the pressure tolerance's order
+        (measured: 1e-7 m/s in a 0.05 m/s flow after one step). Exact ``pcorr`` / ``pcorrFinal``
+        entries (they take precedence over the template's ``"pcorr.*"``) with a tolerance no
+        residual reaches stop the solve before its first iteration: pcorr = 0, phi unchanged.
+        """
+        assert self.foam_case is not None
+        path = self.foam_case.path / "system" / "fvSolution"
+        solution = read_foam_file(path)
+        solvers = solution.body["solvers"]  # type: ignore[index]
+        for key in ("pcorr", "pcorrFinal"):
+            solvers[key] = {"solver": "PCG", "preconditioner": "DIC", "tolerance": 1.0e30, "relTol": 0.0,
+                            "maxIter": 1}
+        write_foam_file(path, solution)
 
     # -- shutdown ------------------------------------------------------------------------------
 
