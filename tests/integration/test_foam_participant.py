@@ -295,3 +295,26 @@ def test_checkpoint_continues_as_the_uninterrupted_run(plugin: Path, tmp_path: P
         assert du <= 1e-12 * np.max(np.abs(u1))
         assert dp <= 1e-12 * np.max(np.abs(p1))
         assert dr <= 1e-12 * np.max(np.abs(r1))
+
+
+def test_an_openfoam_fatal_error_is_one_line_with_the_log(plugin: Path, tmp_path: Path) -> None:
+    """A malformed solid message (3 bytes) makes the plugin end OpenFOAM with a FatalError; coupler
+    reports it as one line that quotes OpenFOAM's message and names the log."""
+    from coupler.foam import exchange as wire
+
+    case = _case(free_surface=False, timeout=10.0)
+    with FoamParticipant(tmp_path, plugin=plugin) as fluid:
+        fluid.initialize(case)
+        fluid.advance(1e-3)
+        assert fluid._exchange is not None
+        for rank in fluid._exchange._ranks:
+            fluid._exchange._send_message(rank, wire.SOLID, [b"xyz"])
+        started = time.monotonic()
+        with pytest.raises(ExternalCodeError) as info:
+            fluid.state = None
+            fluid._exchange.receive()
+        elapsed = time.monotonic() - started
+    message = str(info.value)
+    print(f"\n{elapsed:.2f} s: {message}")
+    assert "\n" not in message and elapsed < 10.0
+    assert "does not hold a solid" in message and f"log {tmp_path / 'foam' / 'log.pimpleFoam'}" in message

@@ -15,6 +15,7 @@ from coupler.foam.case_writer import (
     initial_water_fraction,
     seal_open_faces_below_bed,
     smagorinsky_ck,
+    write_coupling,
     write_foam_case,
 )
 from coupler.foam.dictionary import read_foam_file
@@ -194,3 +195,28 @@ def test_bed_cells_flat_and_grains() -> None:
         below = next_to[grid.cell_centres()[next_to, 2] < top]
         assert np.all(np.isin(below, sealed)) and not np.all(np.isin(below, cells))
     assert np.all(np.isin(cells, sealed))
+
+
+def test_coupling_wiring_merges_the_reset_with_the_driving_force(tmp_path: Path) -> None:
+    periodic = ("boundaries.x_min.type=periodic", "boundaries.x_max.type=periodic",
+                "fluid.driving_acceleration=[0.05, 0.0, 0.0]", "bed.type=flat", "bed.elevation=0.05")
+    case = _case(free_surface=False, inflow='{ type = "periodic" }', top="no_slip", overrides=periodic)
+    fc = write_foam_case(case, tmp_path / "c", cut_bed=False)
+    assert fc.bed_cells is None and fc.mesh_steps == (("blockMesh", ()),)  # the bed stays in the mesh
+    entry = {"type": "couplerExchange", "transport": "unix", "token": "kabc"}
+    write_coupling(fc, case, plugin=tmp_path / "libcouplerFoam.so", function_object=entry, reset="field")
+    control = read_foam_file(fc.path / "system" / "controlDict").body
+    assert control["libs"] == [str((tmp_path / "libcouplerFoam.so").resolve())]
+    assert control["functions"]["coupler"]["token"] == "kabc"
+    assert control["adjustTimeStep"] == "no" and control["writeControl"] == "timeStep"
+    assert (fc.path / "system" / "controlDict").stat().st_mode & 0o077 == 0  # the token: owner only
+    options = read_foam_file(fc.path / "constant" / "fvOptions").body
+    assert options["drivingAcceleration"]["type"] == "vectorSemiImplicitSource"
+    reset = options["solidReset"]
+    assert reset["type"] == "couplerSolidReset" and reset["reset"] == "field" and reset["rhoFluid"] == 998.2
+    for name in ("alpha.solid", "Us", "rho.solid", "limit.solid"):
+        field = read_field(fc.path / "0" / name)
+        assert field.boundary["x_min"] == {"type": "cyclic"} and field.boundary["z_min"] == {"type": "zeroGradient"}
+        assert np.all(np.asarray(field.internal_values(fc.grid.n_cells)) == 0.0)
+    with pytest.raises(CaseError, match="coupling.reset: 'sharp' unknown"):
+        write_coupling(fc, case, plugin=tmp_path / "x.so", function_object=entry, reset="sharp")

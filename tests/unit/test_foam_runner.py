@@ -84,3 +84,20 @@ def test_time_folders_and_steps(tmp_path: Path) -> None:
     assert [t for t, _ in time_folders(tmp_path)] == [0.0, 1e-05, 0.5, 10.0]
     (tmp_path / "log").write_text("Time = 0.1\nCourant\nTime = 0.2\nExecutionTime = 1\n  Time = x\n")
     assert count_time_steps(tmp_path / "log") == 2
+
+
+def test_mpi_stays_on_the_loopback_unless_told(monkeypatch: pytest.MonkeyPatch) -> None:
+    import shutil
+
+    from coupler.foam.runner import mpirun_prefix
+    from tests.conftest import require
+
+    env = {"PATH": "/usr/bin:/bin"}
+    require(shutil.which("mpirun", path=env["PATH"]) is not None, "mpirun (Debian package openmpi-bin)")
+    monkeypatch.delenv("COUPLER_MPI_INTERFACE", raising=False)
+    local = mpirun_prefix(2, env)
+    assert local[1:3] == ["-np", "2"]
+    assert "self,vader" in local and local[local.index("oob_tcp_if_include") + 1] == "lo"
+    monkeypatch.setenv("COUPLER_MPI_INTERFACE", "eth0")
+    multi = mpirun_prefix(2, env)
+    assert "self,vader,tcp" in multi and multi[multi.index("btl_tcp_if_include") + 1] == "eth0"
