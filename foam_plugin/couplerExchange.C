@@ -559,6 +559,7 @@ Foam::functionObjects::couplerExchange::couplerExchange
     }
 
     std::ostringstream meta;
+    meta.precision(17);  // the start time of a restart must come back exactly
     meta << "version 1 rank " << Pstream::myProcNo()
          << " nProcs " << Pstream::nProcs()
          << " nCells " << n

@@ -22,6 +22,10 @@ Transports
 
 Wire format (little endian): a 24-byte header ``uint32 magic 0x52504C43, uint32 type,
 uint64 payload bytes, uint64 meta bytes``, the meta text (``key value`` words) and raw arrays.
+OpenFOAM sends HELLO (with the run's token: a connection without it is dropped), STATE, END,
+WRITTEN and FIELDS_DATA; this end sends SOLID (meta ``deltaT``: the next step, which OpenFOAM
+applies with ``Time::setDeltaT``), STOP, WRITE (:meth:`FoamExchange.request_write`, a
+checkpoint) and FIELDS (:meth:`FoamExchange.request_fields`, the cell fields of output times).
 Every wait is bounded by ``timeout``: a dead or silent OpenFOAM raises
 :class:`coupler.errors.ExternalCodeError` here, and a dead or silent Python end makes
 OpenFOAM stop with a FatalError (non-zero exit status).
