@@ -45,7 +45,7 @@ def plugin() -> Path:
 
 
 def _case(*, free_surface: bool, ranks: int = 1, reset: str = "limit", timeout: float = 20.0,
-          extra: str = "") -> Case:
+          transport: str = "unix", extra: str = "") -> Case:
     """A closed 0.08 x 0.08 x 0.12 m box of 5 mm cells (16 x 16 x 24), water to 0.09 m or full."""
     fluid = 'free_surface = true\nwater_depth = 0.09\n' if free_surface else ""
     return loads_case(f"""
@@ -64,6 +64,7 @@ fluid = "openfoam"
 ranks = {ranks}
 reset = "{reset}"
 timeout = {timeout}
+transport = "{transport}"
 {extra}
 """)
 
@@ -131,8 +132,9 @@ def test_held_sphere_in_still_water_feels_its_buoyancy(plugin: Path, tmp_path: P
         assert np.allclose(rho[alpha > 0], RHO_WATER, rtol=1e-6, atol=0.0)
 
 
-def test_the_orchestrator_sets_every_step(plugin: Path, tmp_path: Path) -> None:
-    case = _case(free_surface=True)
+@pytest.mark.parametrize("transport", ["unix", "tcp", "file"])
+def test_the_orchestrator_sets_every_step(plugin: Path, tmp_path: Path, transport: str) -> None:
+    case = _case(free_surface=True, transport=transport)
     with FoamParticipant(tmp_path, plugin=plugin) as fluid:
         fluid.initialize(case)
         _hold_sphere(fluid)
@@ -318,3 +320,27 @@ def test_an_openfoam_fatal_error_is_one_line_with_the_log(plugin: Path, tmp_path
     print(f"\n{elapsed:.2f} s: {message}")
     assert "\n" not in message and elapsed < 10.0
     assert "does not hold a solid" in message and f"log {tmp_path / 'foam' / 'log.pimpleFoam'}" in message
+
+
+def test_fluid_only_participant_keeps_the_staircase_bed(plugin: Path, tmp_path: Path) -> None:
+    """coupled=False: the flat bed below 0.02 m is cut out of the mesh (as ``coupler.foam.run``); the
+    lattice still spans the box, its ``order`` names the cells above the bed, and those below read 0."""
+    case = _case(free_surface=True, extra='[bed]\ntype = "flat"\nelevation = 0.02\n')
+    with FoamParticipant(tmp_path, plugin=plugin, coupled=False) as fluid:
+        fluid.initialize(case)
+        lattice = fluid.cell_lattice()
+        assert lattice.order is not None
+        z = lattice.axis(2)[np.unravel_index(lattice.order, lattice.shape)[2]]
+        assert np.all(z > 0.02) and lattice.order.size == 16 * 16 * 20  # 4 of 24 layers are bed
+        for dt in (1e-3, 1e-3):
+            fluid.advance(dt)
+        assert fluid.time == 2e-3
+        p = fluid.read("pressure")
+        water = fluid.read("alpha_water")
+        assert np.all(p[:, :, :4] == 0.0) and np.all(water[:, :, :4] == 0.0)
+        # hydrostatic below the surface (0.09 m): p rises by rho g dz per layer, to 2 % (the first
+        # steps' pressure waves in the 5 mm layers are small against rho g dz = 49 Pa)
+        column = p[8, 8, 4:16]
+        assert np.allclose(-np.diff(column), RHO_WATER * G * 0.005, rtol=0.02)
+        assert fluid.read("reset_force")["cell"].shape == lattice.shape + (3,)
+        assert "forceDensity" not in fluid.state.fields  # type: ignore[union-attr]
