@@ -551,11 +551,16 @@ class FoamParticipant(FluidParticipant):
                 os.killpg(proc.pid, signal.SIGKILL)
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=10.0)
-        # ranks that left the group (none expected) are killed by pid
-        if self.geometry is not None:
+        # a rank that left the group (none expected) is killed by pid, if that pid is still the solver
+        if self.geometry is not None and self.foam_case is not None:
             for pid in self.geometry.pids:
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.kill(pid, signal.SIGKILL)
+                try:
+                    cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+                except OSError:
+                    continue
+                if self.foam_case.solver.encode() in cmdline and str(self.foam_case.path).encode() in cmdline:
+                    with contextlib.suppress(ProcessLookupError, PermissionError):
+                        os.kill(pid, signal.SIGKILL)
 
     def _stop_solver(self) -> None:
         """Ask OpenFOAM to write and end (STOP), wait at most the timeout, then kill; close the exchange."""

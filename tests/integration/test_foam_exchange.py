@@ -326,3 +326,31 @@ def test_a_connection_without_the_token_is_dropped(plugin: Path, tmp_path: Path)
                 s.close()
             if proc.poll() is None:
                 proc.kill()
+
+
+def test_a_malformed_state_is_one_line(tmp_path: Path) -> None:
+    """The Python end's parsing (no OpenFOAM needed): a peer with the token sends a HELLO of 2 cells,
+    then a STATE whose arrays are 5 bytes short, then bytes that are no message: one line each."""
+    import socket
+    import struct
+
+    def message(mtype: int, meta: str, data: bytes = b"") -> bytes:
+        raw = meta.encode()
+        return struct.pack("<IIQQ", 0x52504C43, mtype, 8 + len(raw) + len(data), len(raw)) + raw + data
+
+    with FoamExchange("unix", tmp_path / "run", timeout=5.0, fields=("U",), shared_memory=False) as ex:
+        peer = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        peer.connect(ex.address)
+        geometry = np.zeros((2, 3)).tobytes() + np.ones(2).tobytes() + np.arange(2, dtype=np.int64).tobytes()
+        peer.sendall(message(1, f"rank 0 nProcs 1 nCells 2 nGlobalCells 2 pid 0 time 0 token {ex.token} "
+                                "fields U:3", geometry))
+        geo = ex.accept()
+        assert geo.n_cells == 2
+        peer.sendall(message(2, "time 0.001 deltaT 0.001 timeIndex 1", np.zeros(6).tobytes()[:-5]))
+        with pytest.raises(ExternalCodeError) as info:
+            ex.receive()
+        assert "\n" not in str(info.value) and "malformed state message" in str(info.value)
+        peer.sendall(b"\xff" * 24)
+        with pytest.raises(ExternalCodeError, match="malformed exchange message"):
+            ex.receive()
+        peer.close()
