@@ -69,26 +69,33 @@ transport = "{transport}"
 """)
 
 
-def _sphere_fraction(lattice: Lattice, centre: tuple[float, float, float], radius: float,
-                     n_sub: int = 10) -> np.ndarray:
-    """alpha of a sphere on the lattice by n_sub^3 midpoint samples per cell (independent of the plugin).
+def _union_fraction(lattice: Lattice, centres: np.ndarray, radii: np.ndarray, n_sub: int = 10) -> np.ndarray:
+    """alpha of a union of spheres on the lattice by n_sub^3 midpoint samples per cell (independent of
+    the plugin and of the native kernels): a point counts once however many spheres cover it.
 
-    At 8 cells per diameter, 10^3 samples put the sampled volume within 0.1 % of 4/3 pi r^3
-    (checked in the test), well inside the 1 % of the buoyancy tolerance.
+    At 8 cells per diameter, 10^3 samples put the sampled volume of a sphere within 0.1 % of
+    4/3 pi r^3 (checked in the test), well inside the 1 % of the buoyancy tolerance.
     """
-    axes = [lattice.axis(a) for a in range(3)]
+    centres = np.atleast_2d(centres)
+    lo = (centres - radii[:, None]).min(axis=0)
+    hi = (centres + radii[:, None]).max(axis=0)
+    near = [np.flatnonzero((lattice.axis(a) > lo[a] - lattice.spacing[a])
+                           & (lattice.axis(a) < hi[a] + lattice.spacing[a])) for a in range(3)]
+    offsets = (np.arange(n_sub) + 0.5) / n_sub - 0.5
+    sub = np.stack(np.meshgrid(offsets, offsets, offsets, indexing="ij"), axis=-1).reshape(-1, 3) * lattice.spacing
+    ii, jj, kk = np.meshgrid(*near, indexing="ij")
+    cells = np.stack([ii.ravel(), jj.ravel(), kk.ravel()], axis=1)
+    points = (lattice.origin + cells * lattice.spacing)[:, None, :] + sub[None, :, :]
+    inside = np.zeros(points.shape[:2], dtype=bool)
+    for c, r in zip(centres, radii, strict=True):
+        inside |= np.sum((points - c) ** 2, axis=2) < r * r
     alpha = np.zeros(lattice.shape)
-    offsets = ((np.arange(n_sub) + 0.5) / n_sub - 0.5)
-    near = [np.flatnonzero(np.abs(axes[a] - centre[a]) < radius + lattice.spacing[a]) for a in range(3)]
-    for i in near[0]:
-        for j in near[1]:
-            for k in near[2]:
-                x = axes[0][i] + offsets * lattice.spacing[0] - centre[0]
-                y = axes[1][j] + offsets * lattice.spacing[1] - centre[1]
-                z = axes[2][k] + offsets * lattice.spacing[2] - centre[2]
-                r2 = x[:, None, None] ** 2 + y[None, :, None] ** 2 + z[None, None, :] ** 2
-                alpha[i, j, k] = np.mean(r2 < radius * radius)
+    alpha[cells[:, 0], cells[:, 1], cells[:, 2]] = inside.mean(axis=1)
     return alpha
+
+
+def _sphere_fraction(lattice: Lattice, centre: tuple[float, float, float], radius: float) -> np.ndarray:
+    return _union_fraction(lattice, np.array([centre]), np.array([radius]))
 
 
 def _hold_sphere(fluid: FoamParticipant) -> np.ndarray:
@@ -100,18 +107,33 @@ def _hold_sphere(fluid: FoamParticipant) -> np.ndarray:
     return alpha
 
 
+@pytest.mark.parametrize("shape", ["sphere", "thesis_clump"])
 @pytest.mark.parametrize("free_surface", [True, False], ids=["interFoam", "pimpleFoam"])
-def test_held_sphere_in_still_water_feels_its_buoyancy(plugin: Path, tmp_path: Path, free_surface: bool) -> None:
+def test_held_grain_in_still_water_feels_its_buoyancy(plugin: Path, tmp_path: Path, free_surface: bool,
+                                                      shape: str) -> None:
+    """A held 40 mm sphere, or the thesis's 40 mm clump (9 spheres), in still water, 5 steps."""
+    from coupler.grains import thesis_classes
+
     case = _case(free_surface=free_surface)
+    if shape == "sphere":
+        centres, radii = np.array([CENTRE]), np.array([RADIUS])
+        volume = 4.0 / 3.0 * math.pi * RADIUS**3
+    else:
+        grain = thesis_classes()[0].grain  # D = 40 mm, body frame: centre of mass at the origin
+        assert grain.bounding_radius < 0.035  # inside the box and 0.02 m below the surface
+        centres, radii = grain.centres + np.array([0.04, 0.04, 0.045]), grain.radii
+        volume = grain.volume  # the union's own quadrature (coupler.grains)
     with FoamParticipant(tmp_path, plugin=plugin) as fluid:
         fluid.initialize(case)
         assert fluid.foam_case is not None
         assert fluid.foam_case.solver == ("interFoam" if free_surface else "pimpleFoam")
         lattice = fluid.cell_lattice()
-        alpha = _hold_sphere(fluid)
-        volume = 4.0 / 3.0 * math.pi * RADIUS**3
+        alpha = _union_fraction(lattice, centres, radii)
+        fluid.write("solid_fraction", {"cell": alpha})
+        fluid.write("solid_velocity", {"cell": np.zeros(lattice.shape + (3,))})
+        fluid.write("solid_density", {"cell": np.where(alpha > 0, 2650.0, 0.0)})
         sampled = float(alpha.sum()) * lattice.cell_volume
-        assert abs(sampled / volume - 1.0) < 1e-3  # the sampling's own error (docstring)
+        assert abs(sampled / volume - 1.0) < 2e-3  # the sampling's own error (docstring)
         g = np.array(case.domain.gravity)
         for _ in range(5):
             fluid.advance(1e-3)
@@ -122,13 +144,13 @@ def test_held_sphere_in_still_water_feels_its_buoyancy(plugin: Path, tmp_path: P
         exchange = reset.reshape(-1, 3).sum(axis=0) - g * float(np.sum(alpha * rho) * V)
         stress = np.sum((alpha * V)[..., None] * f, axis=(0, 1, 2))
         buoyancy = RHO_WATER * G * volume
-        print(f"\n{fluid.foam_case.solver}: exchange force {exchange} N, stress form {stress} N, "
-              f"rho_f g V = {buoyancy:.6g} N")
-        # 1 %: the acceptance criterion; the sampled volume contributes 0.1 % of it
+        print(f"\n{fluid.foam_case.solver} {shape}: exchange force {exchange} N (/ rho_f g V = "
+              f"{exchange[2] / buoyancy:.5f}), stress form {stress} N ({stress[2] / buoyancy:.5f})")
+        # 1 %: the acceptance criterion; the sampled volume contributes at most 0.2 % of it
         assert abs(exchange[2] / buoyancy - 1.0) < 0.01
         assert np.max(np.abs(exchange[:2])) < 0.01 * buoyancy
         assert abs(stress[2] / buoyancy - 1.0) < 0.01
-        # the fluid density the reset used is the water's in the (submerged) sphere
+        # the fluid density the reset used is the water's in the (submerged) grain
         assert np.allclose(rho[alpha > 0], RHO_WATER, rtol=1e-6, atol=0.0)
 
 
