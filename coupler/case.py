@@ -350,6 +350,19 @@ class ExplicitBody(_Model):
         return self
 
 
+class InitialRun(_Model):
+    """Grains taken from a frame of an earlier run (``grains.initial``).
+
+    ``run``: the run folder (or its ``results.h5``), relative to the case file's folder;
+    ``frame``: the frame index (negative counts from the end); ``velocity``: ``keep`` the saved
+    velocities or start the grains at ``rest``.
+    """
+
+    run: Str
+    frame: Annotated[int, Strict()] = -1
+    velocity: Literal["keep", "rest"] = "keep"
+
+
 class GrainsSpec(_Model):
     """The moving grains."""
 
@@ -364,6 +377,7 @@ class GrainsSpec(_Model):
     random_orientation: Bool = True
     classes: tuple[GrainClassSpec, ...]
     bodies: tuple[ExplicitBody, ...] = ()
+    initial: InitialRun | None = None
 
     @model_validator(mode="after")
     def _count(self) -> GrainsSpec:
@@ -372,6 +386,11 @@ class GrainsSpec(_Model):
         names = [c.name for c in self.classes]
         if len(set(names)) != len(names):
             raise ValueError(f"class names must be unique (got {names})")
+        if self.initial is not None:
+            if self.bodies or self.count is not None or self.packing_height is not None:
+                raise ValueError("grains.initial takes the grains of an earlier run: no bodies, count or "
+                                 "packing_height")
+            return self
         if self.placement == "explicit":
             if not self.bodies:
                 raise ValueError("placement 'explicit' needs [[grains.bodies]]")
@@ -471,6 +490,10 @@ class Coupling(_Model):
         return self.dem if self.dem is not None else BACKEND_ENGINES[self.backend][1]
 
 
+#: Default checkpoint interval, in output intervals (a killed run loses at most this many frames).
+CHECKPOINT_FRAMES = 10
+
+
 class Output(_Model):
     """Outputs: frames every ``interval`` s of simulated time (None: 100 frames per run)."""
 
@@ -483,6 +506,7 @@ class Output(_Model):
     )
     vtk: Bool = True
     contacts: Bool = True
+    checkpoint_interval: PositiveFloat | None = None
 
 
 class Case(_Model):
@@ -527,6 +551,12 @@ class Case(_Model):
     def output_interval(self) -> float:
         """Output interval (s): the given one or end/100."""
         return self.output.interval if self.output.interval is not None else self.time.end / 100.0
+
+    @property
+    def checkpoint_interval(self) -> float:
+        """Checkpoint interval (s): the given one or :data:`CHECKPOINT_FRAMES` output intervals."""
+        given = self.output.checkpoint_interval
+        return given if given is not None else CHECKPOINT_FRAMES * self.output_interval
 
     @property
     def has_fluid(self) -> bool:
@@ -886,6 +916,10 @@ KEY_DOCS: dict[str, str] = {
     "grains.bodies.velocity": "m/s",
     "grains.bodies.quaternion": "unit quaternion, scalar first, body-to-world",
     "grains.bodies.omega": "rad/s, world frame",
+    "grains.initial": "start from the grains of an earlier run: { run = RUN_DIR, frame = -1, velocity = keep | rest }",
+    "grains.initial.run": "the run folder (or its results.h5), relative to the case file",
+    "grains.initial.frame": "frame index of that run (negative: from the end)",
+    "grains.initial.velocity": "keep the run's velocities or start at rest",
     "contact.model": "hooke = the thesis's linear Voigt model; hertz = Hertz-Mindlin",
     "contact.normal_stiffness": "N/m (hooke)",
     "contact.tangential_stiffness": "N/m (hooke); default kn 2(1-nu)/(2-nu)",
@@ -923,6 +957,8 @@ KEY_DOCS: dict[str, str] = {
     "output.fields": "fluid snapshot fields: alpha_water, velocity, pressure, solid_fraction, nu_t",
     "output.vtk": "write a VTK series (vtk/*.pvd) besides results.h5",
     "output.contacts": "store contact pairs and forces per frame",
+    "output.checkpoint_interval": "s of simulated time between checkpoints (taken at the first frame at or after "
+    "it; absent = 10 output intervals); coupler run --resume continues from the last one",
 }
 
 _TABLE_MODELS: dict[str, type[BaseModel]] = {}
