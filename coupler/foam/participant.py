@@ -454,13 +454,26 @@ class FoamParticipant(FluidParticipant):
             limits.append(math.sqrt(rho_sum * h_min**3 / (4.0 * math.pi * case.fluid.surface_tension)))
         return float(case.time.cfl) * min(limits)
 
+    def diagnostics(self) -> dict[str, Any]:
+        """Solver, ranks, cells and OpenFOAM's own timings of the last step (s)."""
+        out: dict[str, Any] = {}
+        if self.foam_case is not None:
+            out.update(solver=self.foam_case.solver, ranks=self.ranks,
+                       cells=self.geometry.n_cells if self.geometry is not None else 0)
+        if self.state is not None:
+            out.update(step_seconds=self.state.step_seconds, exchange_seconds=self.state.exchange_seconds,
+                       exchange_wait_seconds=self.state.wait_seconds, exchange_send_seconds=self.state.send_seconds)
+        return out
+
     # -- checkpoints ---------------------------------------------------------------------------
 
     def get_state(self) -> dict[str, Any]:
-        """Ask OpenFOAM to write its time folder now; returns ``time``, ``time_folder`` and the solid.
+        """Ask OpenFOAM to write its time folder now; returns ``time``, ``time_folder``, its files and the solid.
 
-        The solid last written (the input of the next step) is copied into the state, so that
-        :meth:`set_state` continues exactly from here.
+        The solid last written (the input of the next step) and the bytes of the time folder's
+        files (``files``: relative path -> bytes, all ranks') are copied into the state, so that
+        :meth:`set_state` continues exactly from here, also in a new process whose
+        :meth:`initialize` rewrote the case folder (a resumed run).
         """
         if self._exchange is None:
             raise CouplerError("openfoam: initialize() must come first")
@@ -469,13 +482,32 @@ class FoamParticipant(FluidParticipant):
         except ExternalCodeError:
             self._kill()
             raise
-        state: dict[str, Any] = {"time": written_time, "time_folder": name}
+        state: dict[str, Any] = {"time": written_time, "time_folder": name, "files": self._time_folder_files(name)}
         for key, value in self._solid.items():
             state[key] = value.copy()
         return state
 
+    def _time_folder_files(self, name: str) -> dict[str, bytes]:
+        """The files of time folder ``name`` (``processor*/name`` in parallel), relative path -> bytes.
+
+        They travel in the state so that a fresh participant (a resumed run: ``initialize``
+        rewrites the case folder) can restart from them.
+        """
+        assert self.foam_case is not None
+        root = self.foam_case.path
+        folders = sorted(root.glob(f"processor*/{name}")) if self.ranks > 1 else [root / name]
+        files: dict[str, bytes] = {}
+        for folder in folders:
+            for path in sorted(folder.rglob("*")):
+                if path.is_file():
+                    files[str(path.relative_to(root))] = path.read_bytes()
+        return files
+
     def set_state(self, state: dict[str, Any]) -> None:
         """Restart the solver from the time folder of a :meth:`get_state` (serial or decomposed).
+
+        The state's ``files`` are written back first where they are missing or differ (the case
+        folder of a new :meth:`initialize`: its decomposition is the same ``simple`` split).
 
         Raises
         ------
@@ -490,6 +522,13 @@ class FoamParticipant(FluidParticipant):
             raise CouplerError("openfoam: set_state: the state needs 'time' and 'time_folder' (from get_state)") \
                 from None
         root = self.foam_case.path
+        for rel, data in dict(state.get("files") or {}).items():
+            target = (root / rel).resolve()
+            if root.resolve() not in target.parents:
+                raise CouplerError(f"openfoam: set_state: file {rel!r} lies outside the case folder")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if not target.is_file() or target.read_bytes() != data:
+                target.write_bytes(data)
         folder = root / "processor0" / name if self.ranks > 1 else root / name
         if not (folder / "U").is_file():
             raise CouplerError(f"{folder}: set_state: no written time folder (U missing)")

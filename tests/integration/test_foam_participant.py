@@ -308,7 +308,18 @@ def test_checkpoint_continues_as_the_uninterrupted_run(plugin: Path, tmp_path: P
         for dt in (1e-3, 5e-4):
             fluid.advance(dt)
             again.append((fluid.read("cell_velocity"), fluid.read("pressure"), fluid.read("reset_force")["cell"]))
-    for (u1, p1, r1), (u2, p2, r2) in zip(first, again, strict=True):
+    # a resumed run: a new participant in the same folder (initialize rewrites the case) and the
+    # state through pickle, as the loop's checkpoint files carry it
+    import pickle
+
+    with FoamParticipant(tmp_path, plugin=plugin) as fresh:
+        fresh.initialize(case)
+        fresh.set_state(pickle.loads(pickle.dumps(saved)))
+        resumed = []
+        for dt in (1e-3, 5e-4):
+            fresh.advance(dt)
+            resumed.append((fresh.read("cell_velocity"), fresh.read("pressure"), fresh.read("reset_force")["cell"]))
+    for (u1, p1, r1), (u2, p2, r2) in [*zip(first, again, strict=True), *zip(first, resumed, strict=True)]:
         du = np.max(np.abs(u1 - u2))
         dp = np.max(np.abs(p1 - p2))
         dr = np.max(np.abs(r1 - r2))
