@@ -146,6 +146,8 @@ class Simulation:
         self.fluid = fluid
         self.dem = dem
         self.coupling = None
+        self.writer = None
+        self.last_substeps = 0
         self.time = 0.0
         self.steps = 0
         self._initialized = initialized
@@ -351,6 +353,8 @@ class Simulation:
         if self.coupling is not None:
             dt = self.coupled_dt(to_output)
             self.coupling.step(dt)
+            h = self.dem.substep_dt()
+            self.last_substeps = int(round(dt / h)) if math.isfinite(h) else 1
         elif self.fluid is not None:
             dt = self.fluid_dt()
             dt = min(dt, to_output) if to_output > 1e-12 * dt else dt
@@ -449,9 +453,8 @@ class Simulation:
             self.fluid_dt()
 
     def _close(self) -> None:
-        writer = getattr(self, "writer", None)
-        if writer is not None:
-            writer.close()
+        if self.writer is not None:
+            self.writer.close()
         for part in (self.fluid, self.dem):
             if part is not None:
                 part.finalize()
@@ -596,7 +599,7 @@ class Simulation:
             summary["cells"] = cells
             summary["cell_steps_per_second"] = cells * loop_steps / loop_wall if loop_wall > 0 else float("nan")
         if self.coupling is not None:
-            summary["substeps"] = int(getattr(self.dem, "last_substeps", 0))
+            summary["substeps"] = self.last_substeps
         return summary
 
 

@@ -66,7 +66,7 @@ class FixedBed:
 
 def bed_from_case(case: object) -> FixedBed | None:
     """The case's fixed bed (``[bed]``), None without one."""
-    bed = getattr(case, "bed", None)
+    bed = case.bed
     if bed is None:
         return None
     from coupler.placement import fixed_bed_spheres
@@ -75,8 +75,7 @@ def bed_from_case(case: object) -> FixedBed | None:
     level = None
     if bed.type == "flat":
         level = float(case.domain.lower[2] if bed.elevation is None else bed.elevation)
-    grains = getattr(case, "grains", None)
-    density = float(grains.density) if grains is not None else 2650.0
+    density = float(case.grains.density) if case.grains is not None else 2650.0
     return FixedBed(np.asarray(centres, dtype=np.float64).reshape(-1, 3), np.asarray(radii, dtype=np.float64),
                     level, density)
 
