@@ -1,0 +1,97 @@
+"""The shipped settling sphere on all four engine pairings: native/native, openfoam/liggghts,
+openfoam/native and native/liggghts, through ``coupler run``'s one loop.
+
+Scene: ``cases/settling_sphere.toml`` at D/dx = 8 and Re about 10 (a 10 mm sphere of 2650 kg/m3
+in a liquid of 1000 kg/m3 and 0.23 Pa s, released from rest in a closed 5 D x 5 D x 10 D box).
+
+References: the terminal velocity of Schiller & Naumann's drag law, C_D = 24/Re (1 + 0.15 Re^0.687),
+times Di Felice's (1996) wall factor for a sphere on the axis of a tube, the square section taken
+as the circle of equal area (lambda = 0.177): ``coupler.native.scenes``. The speed is the mean while
+the centre falls from 5.5 D to 3.5 D above the floor (levelled off, the floor not yet felt).
+
+Acceptance (issue 11): the four terminal speeds agree within 3 % of each other, and each is within
+5 % of the reference. The table is printed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coupler.case import load_case
+from coupler.native.scenes import di_felice_wall_factor, equivalent_tube_ratio, schiller_naumann_terminal_velocity
+from coupler.results import ResultsReader
+from coupler.runner import run_case
+from tests.conftest import CASES, require_liggghts, require_openfoam
+
+D = 0.01
+RHO_S, RHO_F, MU = 2650.0, 1000.0, 0.23
+BOX = (0.05, 0.05, 0.10)
+SETTINGS = (
+    f"fluids.water.density={RHO_F}",
+    f"fluids.water.viscosity={MU / RHO_F}",
+    f"domain.upper=[{BOX[0]}, {BOX[1]}, {BOX[2]}]",
+    f"domain.cell_size={D / 8}",
+    f"grains.bodies[0].position=[{BOX[0] / 2}, {BOX[1] / 2}, 0.08]",
+    "time.end=0.4",
+    "output.interval=0.005",
+    "output.vtk=false",
+    "output.contacts=false",
+    'output.fields=["velocity"]',
+)
+PAIRINGS = {
+    "native/native": ('coupling.fluid="native"', 'coupling.dem="native"'),
+    "openfoam/liggghts": ('coupling.fluid="openfoam"', 'coupling.dem="liggghts"'),
+    "openfoam/native": ('coupling.fluid="openfoam"', 'coupling.dem="native"'),
+    "native/liggghts": ('coupling.fluid="native"', 'coupling.dem="liggghts"'),
+}
+SPEEDS: dict[str, float] = {}
+
+
+def reference() -> float:
+    u_inf, re = schiller_naumann_terminal_velocity(D, RHO_S, RHO_F, MU)
+    return u_inf * di_felice_wall_factor(equivalent_tube_ratio(D, BOX[0], BOX[1]), re)
+
+
+def window_speed(t: np.ndarray, z: np.ndarray, upper: float, lower: float) -> float:
+    assert z.min() < lower, f"the sphere did not reach {lower} m (lowest {z.min():.4f} m)"
+    t_up = float(np.interp(-upper, -z, t))
+    t_low = float(np.interp(-lower, -z, t))
+    return (upper - lower) / (t_low - t_up)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pairing", list(PAIRINGS))
+def test_settling_sphere_on_every_pairing(pairing, tmp_path):
+    if "openfoam" in pairing:
+        require_openfoam()
+    if "liggghts" in pairing:
+        require_liggghts()
+    case = load_case(CASES / "settling_sphere.toml", (*SETTINGS, *PAIRINGS[pairing]))
+    run_case(case, tmp_path / "run")
+    with ResultsReader(tmp_path / "run" / "results.h5") as r:
+        t, z = r.time, r.bodies("position")[:, 0, 2]
+        lateral = float(np.abs(r.bodies("position")[:, 0, :2] - np.array(BOX[:2]) / 2).max())
+    speed = window_speed(t, z, 5.5 * D, 3.5 * D)
+    first, second = window_speed(t, z, 5.5 * D, 4.5 * D), window_speed(t, z, 4.5 * D, 3.5 * D)
+    SPEEDS[pairing] = speed
+    expected = reference()
+    re = RHO_F * speed * D / MU
+    print(f"\n{pairing}: {speed:.4f} m/s (Re {re:.1f}; halves {first:.4f} / {second:.4f}), reference "
+          f"{expected:.4f} m/s, ratio {speed / expected:.4f}, lateral drift {lateral:.2e} m")
+    assert abs(second / first - 1.0) <= 0.03  # levelled off over the window
+    assert abs(speed / expected - 1.0) <= 0.05, speed / expected
+    assert lateral < 0.1 * D
+
+
+@pytest.mark.slow
+def test_the_four_pairings_agree_within_three_percent():
+    missing = [p for p in PAIRINGS if p not in SPEEDS]
+    if missing:
+        pytest.skip(f"needs the pairing runs of this module first (missing {missing})")
+    expected = reference()
+    print("\npairing              speed (m/s)   / reference   / native")
+    for pairing, speed in SPEEDS.items():
+        print(f"{pairing:20s} {speed:10.4f} {speed / expected:12.4f} {speed / SPEEDS['native/native']:10.4f}")
+    values = np.array(list(SPEEDS.values()))
+    assert (values.max() - values.min()) / values.mean() <= 0.03
