@@ -2,8 +2,9 @@
 PYTHON ?= python3
 PIP := $(PYTHON) -m pip
 DEMO_OUT ?= runs/demo
-# `make demo` runs a short window of the gravel flume; `make demo FULL=1` runs the whole case.
-DEMO_SET := $(if $(FULL),,--set time.end=0.2 --set output.interval=0.02)
+# `make demo` runs a short coarse window of the gravel flume (0.02 m cells, 0.5 s) and draws it;
+# `make demo FULL=1` runs the whole case (0.01 m cells, 2 s).
+DEMO_SET := $(if $(FULL),,--set domain.cell_size=0.02 --set time.end=0.5 --set output.interval=0.05)
 
 .PHONY: install setup demo test test-fast bench lint
 
@@ -16,6 +17,7 @@ setup: install
 
 demo: install
 	$(PYTHON) -m coupler run cases/gravel_flume.toml --out $(DEMO_OUT) --force $(DEMO_SET)
+	$(PYTHON) -m coupler.render $(DEMO_OUT)
 
 test: setup
 	$(PYTHON) -m ruff check coupler tests benchmarks
