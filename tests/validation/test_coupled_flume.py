@@ -2,31 +2,20 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from coupler.case import load_case
 from coupler.results import ResultsReader
 from coupler.runner import run_case
+from tests.flume_window import WINDOW, write_window_case
 
-CASE = Path(__file__).resolve().parents[2] / "cases" / "gravel_flume.toml"
-COARSE = (
-    "domain.cell_size=0.03",
-    "domain.upper=[0.6, 0.3, 0.36]",
-    "grains.region.upper=[0.6, 0.3, 0.33]",
-    "grains.packing_height=0.03",
-    "contact.normal_stiffness=2.0e4",
-    "time.end=1.0",
-    "output.interval=0.1",
-    "output.vtk=false",
-)
+COARSE = (*WINDOW, "time.end=1.0", "output.interval=0.1", "output.vtk=false")
 
 
 @pytest.mark.slow
 def test_flume_runs_one_second_coarse(tmp_path):
-    case = load_case(CASE, overrides=COARSE)
+    case = load_case(write_window_case(tmp_path), overrides=COARSE)
     summary = run_case(case, tmp_path / "run")
     with ResultsReader(tmp_path / "run" / "results.h5") as res:
         t = res.time
@@ -49,3 +38,23 @@ def test_flume_runs_one_second_coarse(tmp_path):
     left = pos[-1][out]
     assert np.all((left[:, 0] >= hi[0] - 1e-9) | (left[:, 2] >= hi[2] - 1e-9))
     assert summary["steps"] > 0
+
+
+@pytest.mark.slow
+def test_the_picture_of_a_flume_run_is_not_blank(tmp_path):
+    """coupler.render (what `make demo` draws): grains coloured by speed and the water surface."""
+    import matplotlib.image
+
+    from coupler.render import bedload_counts, render_frame
+
+    case = load_case(write_window_case(tmp_path), overrides=(*WINDOW, "time.end=0.2", "output.interval=0.1",
+                                                               "output.vtk=false"))
+    run_case(case, tmp_path / "run")
+    png = render_frame(tmp_path / "run", tmp_path / "picture.png", size=(600, 300))
+    image = matplotlib.image.imread(png)[..., :3]
+    assert image.shape[:2] == (300, 600)
+    # a blank (one-colour) image has no variance; the grains' colour map and the surface give plenty
+    assert float(image.var()) > 1e-3
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 100
+    counts = bedload_counts(tmp_path / "run")
+    assert counts["exited"] >= 0 and counts["time_s"] == pytest.approx(0.2)

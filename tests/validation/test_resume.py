@@ -2,7 +2,8 @@
 uninterrupted run's trajectories bit for bit (one thread), every frame once, at most one
 checkpoint interval of work lost.
 
-The scene is the shipped gravel flume, coarse (grains in contact, the fixed rough bed, the free
+The scene is a coarse window of the gravel flume (tests/flume_window.py: grains in contact, the
+fixed rough bed, the free
 surface, inflow and outflow), so that every part of the state a step depends on (contact
 histories and neighbour lists, the pressure solver's warm start, the water fraction, the held
 fluid loads, the previous body velocities of the exchange force) must be in the checkpoint.
@@ -22,14 +23,11 @@ import h5py
 import numpy as np
 import pytest
 
+from tests.flume_window import WINDOW, write_window_case
+
 REPO = Path(__file__).resolve().parents[2]
-CASE = REPO / "cases" / "gravel_flume.toml"
 SETTINGS = (
-    "domain.cell_size=0.03",
-    "domain.upper=[0.6, 0.3, 0.36]",
-    "grains.region.upper=[0.6, 0.3, 0.33]",
-    "grains.packing_height=0.03",
-    "contact.normal_stiffness=2.0e4",
+    *WINDOW,
     "time.end=0.6",
     "output.interval=0.05",
     "output.checkpoint_interval=0.1",
@@ -75,14 +73,15 @@ def _read(path: Path) -> dict[str, np.ndarray]:
 
 @pytest.mark.slow
 def test_killed_native_coupled_run_resumes_bit_for_bit(tmp_path):
+    case = write_window_case(tmp_path)
     whole = tmp_path / "whole"
-    done = _coupler("run", str(CASE), "--out", str(whole), *_sets())
+    done = _coupler("run", str(case), "--out", str(whole), *_sets())
     assert done.returncode == 0, done.stderr
     reference = _read(whole / "results.h5")
     assert len(reference["time"]) == 13
 
     killed = tmp_path / "killed"
-    proc = _coupler("run", str(CASE), "--out", str(killed), *_sets(), wait=False)
+    proc = _coupler("run", str(case), "--out", str(killed), *_sets(), wait=False)
     rng = random.Random()
     wanted = rng.randint(4, 10)  # a random moment: after 4 to 10 of the 13 frames
     deadline = time.time() + 600
@@ -108,9 +107,10 @@ def test_killed_native_coupled_run_resumes_bit_for_bit(tmp_path):
 
 
 def test_resume_refuses_a_changed_physical_key_and_allows_a_later_end(tmp_path):
+    case = write_window_case(tmp_path)
     run = tmp_path / "run"
     short = ("time.end=0.2", "output.interval=0.05", "output.checkpoint_interval=0.1")
-    done = _coupler("run", str(CASE), "--out", str(run), *_sets(short))
+    done = _coupler("run", str(case), "--out", str(run), *_sets(short))
     assert done.returncode == 0, done.stderr
     refused = _coupler("run", "--resume", str(run), "--set", "contact.friction=0.3")
     assert refused.returncode == 2
