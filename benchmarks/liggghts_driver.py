@@ -1,30 +1,44 @@
-"""Per-step cost of driving LIGGGHTS from Python for 1000 clumps (cases/bed_pour.toml).
+"""Per-coupling-step cost of driving LIGGGHTS from Python for 1000 clumps (cases/bed_pour.toml).
 
-Measures, through the worker process (what the orchestrator pays), the DEM step alone
-(``run N pre no post no``), one DEM step per call, reading the per-body state and
-writing per-body fluid forces and torques, and prints them side by side with ratios.
-The last line is ``RESULT liggghts_driver_ms_per_step=<ms>``: the overhead per coupling
-step of reading the state and writing the loads (ms).
+What the orchestrator pays per coupling step of one DEM step, through the worker process:
 
-Usage: ``python benchmarks/liggghts_driver.py [--repeats 50]``
+* ``LiggghtsParticipant`` (shared memory, one message per step): write ``fluid_force`` and
+  ``fluid_torque``, ``advance`` one DEM step, read ``position``, ``quaternion``,
+  ``velocity`` and ``omega``; and the same split into its parts;
+* the pickled worker calls it replaces (``state``, ``set_fluid_loads``, ``advance``), for
+  comparison;
+* the DEM step alone (a batch of ``run N pre no post no``).
+
+The last line is ``RESULT liggghts_driver_ms_per_step=<ms>``: the driving overhead of one
+coupling step, i.e. the participant's full coupling step minus the DEM step (batch), both
+measured in this run. Print ``uptime`` beside the figures: the machine is shared.
+
+Usage: ``python benchmarks/liggghts_driver.py [--repeats 200]``
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from coupler.case import load_case
-from coupler.liggghts.run import open_session
-
 REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from coupler.case import load_case  # noqa: E402
+from coupler.liggghts.participant import LiggghtsParticipant  # noqa: E402
+from coupler.liggghts.run import open_session  # noqa: E402
 
 
 def _time(call, repeats: int) -> float:
+    """Mean wall time of ``call`` (ms), after one call not timed."""
+    call()
     start = time.perf_counter()
     for _ in range(repeats):
         call()
@@ -33,46 +47,108 @@ def _time(call, repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--repeats", type=int, default=200)
     args = parser.parse_args()
+    repeats = args.repeats
     case = load_case(REPO / "cases" / "bed_pour.toml")
+    rng = np.random.default_rng(1)
     with tempfile.TemporaryDirectory(prefix="liggghts_driver_") as tmp:
         started = time.perf_counter()
-        dem, inp = open_session(case, tmp, thermo_every=100000)
+        dem = LiggghtsParticipant(Path(tmp) / "participant")
+        dem.initialize(case)
         setup_s = time.perf_counter() - started
         try:
-            n = inp.bodies.count
-            n_spheres = sum(inp.bodies.templates[int(c)].n_spheres for c in inp.bodies.class_index)
-            rng = np.random.default_rng(1)
-            force = rng.normal(scale=1e-3, size=(n, 3))
-            torque = rng.normal(scale=1e-6, size=(n, 3))
-            dem.call("advance", 10)
-            many = 10 * args.repeats
-            start = time.perf_counter()
-            dem.call("advance", many)
-            step_batch = 1e3 * (time.perf_counter() - start) / many
-            step_single = _time(lambda: dem.call("advance", 1), args.repeats)
-            read_state = _time(lambda: dem.call("state"), args.repeats)
-            read_motion = _time(lambda: dem.call("motion"), args.repeats)
-            write_loads = _time(lambda: dem.call("set_fluid_loads", force, torque), args.repeats)
-            coupled = _time(lambda: (dem.call("state"), dem.call("set_fluid_loads", force, torque),
-                                     dem.call("advance", 1)), args.repeats)
+            n = dem.n_bodies
+            n_spheres = len(dem.read("sphere_radius"))
+            dt = dem.substep_dt()
+            forces = [rng.normal(scale=1e-3, size=(n, 3)) for _ in range(2)]
+            torques = [rng.normal(scale=1e-6, size=(n, 3)) for _ in range(2)]
+            dem.advance(10 * dt)
+            many = 10 * repeats
+            t0 = time.perf_counter()
+            dem.advance(many * dt)
+            step_batch = 1e3 * (time.perf_counter() - t0) / many
+            flip = [0]
+
+            def write() -> None:
+                k = flip[0] = 1 - flip[0]
+                dem.write("fluid_force", forces[k])
+                dem.write("fluid_torque", torques[k])
+
+            def read() -> None:
+                for name in ("position", "quaternion", "velocity", "omega"):
+                    dem.read(name)
+
+            def coupling_step() -> None:
+                write()
+                dem.advance(dt)
+                read()
+
+            worker = dem._worker
+
+            def inside(label: str) -> None:
+                load_s, run_s, read_s, count = worker.call("exchange_timings")
+                split[label] = tuple(1e3 * v / max(count, 1) for v in (load_s, run_s, read_s))
+
+            split: dict[str, tuple[float, ...]] = {}
+            worker.call("exchange_timings")
+            advance_same = _time(lambda: dem.advance(dt), repeats)
+            inside("same")
+            advance_new = _time(lambda: (write(), dem.advance(dt)), repeats)
+            inside("new")
+            write_only = _time(write, repeats)
+
+            def read_fresh() -> None:
+                dem._derived = {}  # as after a step: quaternion and omega recomputed
+                read()
+
+            read_motion = _time(read_fresh, repeats)
+            worker.call("exchange_timings")
+            coupled = _time(coupling_step, repeats)
+            inside("coupled")
+            contact_force = _time(lambda: (dem._derived.pop("contact_force", None), dem.read("contact_force")),
+                                  repeats)
         finally:
-            dem.close()
-    overhead = read_state + write_loads
-    print(f"LIGGGHTS driver, {n} clumps ({n_spheres} spheres), setup {setup_s:.1f} s, {args.repeats} repeats")
-    print(f"{'operation':<44} {'ms':>9} {'x DEM step':>11}")
+            dem.finalize()
+        # the pickled calls of the earlier driver, on the same scene
+        old, _ = open_session(case, Path(tmp) / "calls", thermo_every=100000, check_overlaps=False)
+        try:
+            old.call("advance", 10, steps=10)
+            f, t = forces[0], torques[0]
+            old_state = _time(lambda: old.call("state"), repeats)
+            old_motion = _time(lambda: old.call("motion"), repeats)
+            old_write = _time(lambda: old.call("set_fluid_loads", f, t), repeats)
+            old_coupled = _time(lambda: (old.call("set_fluid_loads", f, t), old.call("advance", 1, steps=1),
+                                         old.call("state")), repeats)
+        finally:
+            old.close()
+    overhead = coupled - step_batch
+    load = os.getloadavg()
+    print(f"LIGGGHTS driver, {n} clumps ({n_spheres} spheres), setup {setup_s:.1f} s, {repeats} repeats, "
+          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    print(f"{'operation':<62} {'ms':>8} {'x DEM step':>11}")
     rows = [
         ("DEM step (batch of run N pre no post no)", step_batch),
-        ("DEM step, one call per step", step_single),
-        ("read state (pose, velocities, mass, inertia)", read_state),
-        ("read motion only (xcm, vcm, angmom)", read_motion),
-        ("write fluid force + torque", write_loads),
-        ("read + write (coupling overhead)", overhead),
-        ("full coupling step (read, write, 1 step)", coupled),
+        ("participant: advance 1 step, loads unchanged", advance_same),
+        ("participant: write loads + advance 1 step (loads changed)", advance_new),
+        ("participant: write fluid_force + fluid_torque (kept here)", write_only),
+        ("participant: read position, quaternion, velocity, omega", read_motion),
+        ("participant: read contact_force (asks the worker)", contact_force),
+        ("participant: coupling step (write, advance 1, read)", coupled),
+        ("  in the worker: apply the loads", split["coupled"][0]),
+        ("  in the worker: run 1 pre no post no", split["coupled"][1]),
+        ("  in the worker: write the motion into shared memory", split["coupled"][2]),
+        ("  socket round trip + orchestrator side (the rest)", coupled - sum(split["coupled"])),
+        ("  driving overhead = coupling step - DEM step", overhead),
+        ("pickled calls: state (pose, velocities, mass, inertia)", old_state),
+        ("pickled calls: motion (xcm, vcm, angmom)", old_motion),
+        ("pickled calls: set_fluid_loads", old_write),
+        ("pickled calls: coupling step (set loads, advance 1, state)", old_coupled),
+        ("  their overhead = coupling step - DEM step", old_coupled - step_batch),
     ]
     for name, value in rows:
-        print(f"{name:<44} {value:9.3f} {value / step_batch:11.2f}")
+        print(f"{name:<62} {value:8.3f} {value / step_batch:11.2f}")
+    print(f"overhead, participant over pickled calls: {overhead / max(old_coupled - step_batch, 1e-9):.2f}")
     print(f"RESULT liggghts_driver_ms_per_step={overhead:.3f}")
 
 

@@ -384,6 +384,25 @@ class LiggghtsLibrary:
         """A per-body vector of ``fix multisphere`` in tag order, (N, 3)."""
         return self._push(name, 3, self.n_bodies)
 
+    def body_vector_into(self, name: str, out: FloatArray) -> None:
+        """Write a per-body vector of ``fix multisphere`` (tag order) into ``out``, a C-contiguous
+        (N, 3) float64 array (e.g. a block of shared memory): no copy."""
+        if out.shape != (self.n_bodies, 3) or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"{name}: out must be a C-contiguous ({self.n_bodies}, 3) float64 array")
+        if not len(out):
+            return
+        rows = (ctypes.POINTER(ctypes.c_double) * 1)(out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        pointer = ctypes.c_void_p(ctypes.addressof(rows))
+        self._to_of(name.encode(), b"vector-multisphere", self._handle, ctypes.byref(pointer), b"double")
+
+    def constants(self) -> tuple[FloatArray, FloatArray]:
+        """Mass (N,) kg and principal moments (N, 3) kg m2 per body, tag order (read once: rigid
+        bodies keep them)."""
+        n = self.n_bodies
+        if self._constants is None or len(self._constants[0]) != n:
+            self._constants = (self._push("masstotal", 1, n)[:, 0], self._push("inertia", 3, n))
+        return self._constants
+
     def state(self) -> dict[str, FloatArray]:
         """Per-body state in tag order (world frame, SI).
 
@@ -399,10 +418,7 @@ class LiggghtsLibrary:
         position = self._push("xcm", 3, n)
         velocity = self._push("vcm", 3, n)
         angmom = self._push("angmom", 3, n)
-        # mass and principal moments of rigid bodies never change: read them once
-        if self._constants is None or len(self._constants[0]) != n:
-            self._constants = (self._push("masstotal", 1, n)[:, 0], self._push("inertia", 3, n))
-        mass, inertia = self._constants
+        mass, inertia = self.constants()
         ex = self._push("ex_space", 3, n)
         ey = self._push("ey_space", 3, n)
         ez = self._push("ez_space", 3, n)
@@ -444,7 +460,12 @@ class LiggghtsLibrary:
             self._pull("angmom", angular_momentum)
 
     def set_fluid_loads(
-        self, force: npt.ArrayLike, torque: npt.ArrayLike, dt: float | None = None
+        self,
+        force: npt.ArrayLike,
+        torque: npt.ArrayLike,
+        dt: float | None = None,
+        vcm: FloatArray | None = None,
+        angmom: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """Set the fluid force (N) and torque (N m) on every body, tag order, (N, 3) each.
 
@@ -458,6 +479,9 @@ class LiggghtsLibrary:
             force evaluation, so the half kick of the change, 0.5 dt dF / m on ``vcm`` and
             0.5 dt dT on ``angmom``, is added now. Without it the new loads enter at the
             next force evaluation (half a step later).
+        vcm, angmom : (N, 3) arrays, optional
+            LIGGGHTS's current ``vcm`` and ``angmom`` if the caller knows them (saves reading
+            them back); they are updated in place with the kick.
         """
         n = self.n_bodies
         force = np.ascontiguousarray(force, dtype=np.float64).reshape(n, 3)
@@ -469,11 +493,15 @@ class LiggghtsLibrary:
         kick_v = np.zeros((n, 3))
         kick_l = np.zeros((n, 3))
         if dt is not None and old_force.shape == force.shape:
-            mass = self._push("masstotal", 1, n)[:, 0]
+            mass = self.constants()[0]
             kick_v = 0.5 * dt * (force - old_force) / mass[:, None]
             kick_l = 0.5 * dt * (torque - old_torque)
-            self._pull("vcm", self._push("vcm", 3, n) + kick_v)
-            self._pull("angmom", self._push("angmom", 3, n) + kick_l)
+            if vcm is None or angmom is None:
+                vcm, angmom = self._push("vcm", 3, n), self._push("angmom", 3, n)
+            vcm += kick_v
+            angmom += kick_l
+            self._pull("vcm", vcm)
+            self._pull("angmom", angmom)
         self._fluid_force = force.copy()
         self._fluid_torque = torque.copy()
         return kick_v, kick_l

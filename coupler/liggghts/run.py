@@ -23,12 +23,60 @@ from coupler.errors import CaseError
 from coupler.liggghts.session import _rotation
 from coupler.liggghts.worker import LiggghtsWorker
 from coupler.liggghts.writer import LiggghtsInput, dem_time_step, write_input
-from coupler.placement import InitialBodies, initial_bodies
+from coupler.placement import InitialBodies, fixed_bed_spheres, initial_bodies
 from coupler.results import BodiesMeta, PvdSeries, ResultsWriter, write_spheres_vtp
 
-__all__ = ["open_session", "run_liggghts", "run_liggghts_steps", "settled_height", "sphere_centres"]
+__all__ = [
+    "OVERLAP_TOLERANCE",
+    "check_initial_state",
+    "open_session",
+    "run_liggghts",
+    "run_liggghts_steps",
+    "settled_height",
+    "sphere_centres",
+]
 
 FloatArray = npt.NDArray[np.float64]
+
+
+#: Largest initial overlap accepted, as a fraction of the smaller radius (the native DEM's).
+OVERLAP_TOLERANCE = 0.01
+
+
+def check_initial_state(case: Case, bodies: InitialBodies, tolerance: float = OVERLAP_TOLERANCE) -> None:
+    """Refuse the bodies the native DEM refuses: overlaps and wall penetrations above ``tolerance``.
+
+    The native DEM's own check (:class:`coupler.native.dem.model.DemModel` built on the same
+    bodies, walls and fixed bed), so a scene is accepted or refused the same way on both
+    paths; it runs before LIGGGHTS starts.
+
+    Parameters
+    ----------
+    case : Case
+        The scene (walls, bed, contact law).
+    bodies : InitialBodies
+        The bodies to insert.
+    tolerance : float
+        Largest overlap, as a fraction of the smaller radius of the two spheres (-).
+
+    Raises
+    ------
+    CaseError
+        ``file: grains: bodies overlap at start beyond 0.01 of a radius (deepest ...)``, or
+        bodies inside a wall or outside the domain.
+    """
+    if bodies.count == 0:
+        return
+    from coupler.native.dem.contact import ContactLaw
+    from coupler.native.dem.model import Clump, DemModel
+    from coupler.native.dem.walls import walls_from_case
+
+    fixed_c, fixed_r = fixed_bed_spheres(case)
+    DemModel([Clump.from_grain(g) for g in bodies.templates], bodies.class_index, bodies.position, bodies.quaternion,
+             bodies.velocity, bodies.omega, ContactLaw.from_case(case.contact), walls=walls_from_case(case),
+             gravity=case.domain.gravity, domain_lower=case.domain.lower, domain_upper=case.domain.upper,
+             fixed_centres=fixed_c, fixed_radii=fixed_r, overlap_tolerance=tolerance, source=case.source_path,
+             threads=1)
 
 
 def open_session(
@@ -39,8 +87,29 @@ def open_session(
     mass_properties: str = "exact",
     thermo_every: int = 1000,
     contacts: bool = False,
+    timeout: float | None = None,
+    check_overlaps: bool = True,
 ) -> tuple[LiggghtsWorker, LiggghtsInput]:
     """Write the input into ``work_dir`` and start a worker with the scene's bodies inserted.
+
+    Parameters
+    ----------
+    case : Case
+        The scene.
+    work_dir : str or Path
+        Folder of the input, the sphere files, the log and the screen file.
+    bodies : InitialBodies, optional
+        The bodies (default :func:`coupler.placement.initial_bodies` of the case).
+    dt : float, optional
+        DEM step (s), see :func:`coupler.liggghts.writer.write_input`.
+    mass_properties, thermo_every, contacts
+        As :func:`coupler.liggghts.writer.write_input`.
+    timeout : float, optional
+        Longest wait for one answer of the worker (s); None: sized from the step time
+        (:func:`coupler.liggghts.worker.call_timeout`).
+    check_overlaps : bool
+        Refuse overlaps above 1 % of the smaller radius first (:func:`check_initial_state`);
+        off only to re-insert bodies of a running scene.
 
     Returns
     -------
@@ -48,6 +117,10 @@ def open_session(
         The worker (call ``advance``, ``state``, ``set_fluid_loads``, ``close``) and the input.
     """
     work = Path(work_dir)
+    if bodies is None:
+        bodies = initial_bodies(case)
+    if check_overlaps:
+        check_initial_state(case, bodies)
     inp = write_input(case, work, bodies=bodies, dt=dt, mass_properties=mass_properties, thermo_every=thermo_every,
                       contacts=contacts)
     b = inp.bodies
@@ -64,6 +137,8 @@ def open_session(
         n_fixed_bodies=inp.n_fixed_bodies,
         dt=inp.dt,
         wall_planes=inp.wall_planes if contacts else (),
+        timeout=timeout,
+        cwd=str(work.resolve()),
     )
     return worker, inp
 
@@ -143,8 +218,9 @@ def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
     if case.grains is None:
         raise CaseError(f"{case.source_path}: grains: a DEM-only scene needs [grains]")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     bodies = initial_bodies(case)
+    check_initial_state(case, bodies)
+    out.mkdir(parents=True, exist_ok=True)
     interval = case.output_interval
     dt_max = dem_time_step(case, bodies.templates)
     steps_per_frame = max(1, math.ceil(interval / dt_max * (1.0 - 1e-12)))
@@ -164,7 +240,8 @@ def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
     frozen: dict[str, FloatArray] = {}
     fluid_force = np.zeros((bodies.count, 3))
     record_contacts = case.output.contacts
-    worker, _ = open_session(case, out / "liggghts", bodies=bodies, dt=dt, contacts=record_contacts)
+    worker, _ = open_session(case, out / "liggghts", bodies=bodies, dt=dt, contacts=record_contacts,
+                             timeout=case.coupling.timeout, check_overlaps=False)
     started = time.perf_counter()
     try:
         with ResultsWriter(out / "results.h5", backend="external:liggghts", case_toml=case.source_text,
@@ -205,7 +282,7 @@ def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
                     fluid_force[exited] = -masses[exited, None] * gravity[None, :]
                     worker.call("set_fluid_loads", fluid_force, np.zeros((bodies.count, 3)))
                     worker.call("stop", np.flatnonzero(last["newly"]))
-                worker.call("advance", steps_per_frame)
+                worker.call("advance", steps_per_frame, steps=steps_per_frame)
                 last = frame(k)
         wall = time.perf_counter() - started
         final = last["position"][~exited] if (~exited).any() else last["position"]
@@ -246,9 +323,9 @@ def run_liggghts_steps(case: Case, n_steps: int, work_dir: str | Path | None = N
     def measure(folder: Path) -> dict[str, float]:
         worker, inp = open_session(case.model_copy(update={"fluid": None}), folder, thermo_every=max(1, n_steps))
         try:
-            worker.call("advance", 1)
+            worker.call("advance", 1, steps=1)
             t0 = time.perf_counter()
-            worker.call("advance", int(n_steps))
+            worker.call("advance", int(n_steps), steps=int(n_steps))
             wall = time.perf_counter() - t0
         finally:
             worker.close()

@@ -8,6 +8,7 @@ body index, not LIGGGHTS's tags; the map is checked once after insertion).
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ import numpy.typing as npt
 
 from coupler.errors import ExternalCodeError
 from coupler.liggghts.library import LIBRARY_NAME, LiggghtsLibrary, omega_from_angular_momentum
+from coupler.liggghts.shared import SharedBodies
 
 __all__ = ["LiggghtsSession", "angular_momentum"]
 
@@ -129,6 +131,9 @@ class LiggghtsSession:
         self._pending_l = np.zeros((self.n + self.n_fixed, 3))
         self._force = np.zeros((self.n + self.n_fixed, 3))
         self._torque = np.zeros((self.n + self.n_fixed, 3))
+        self._shared: SharedBodies | None = None
+        # LIGGGHTS's own vcm / angmom when known without reading them (after an exchange)
+        self._now: tuple[FloatArray, FloatArray] | None = None
 
     @property
     def time(self) -> float:
@@ -137,6 +142,7 @@ class LiggghtsSession:
 
     def advance(self, n_steps: int) -> float:
         """Advance ``n_steps`` DEM steps; returns the new time (s)."""
+        self._now = None
         self.lib.run(int(n_steps))
         self.steps += int(n_steps)
         if n_steps >= 1:
@@ -167,8 +173,98 @@ class LiggghtsSession:
         """Total force (N) on each moving body at the last force evaluation (contacts, gravity, fluid)."""
         return self.lib.body_vector("fcm")[: self.n]
 
+    # ------------------------------------------------------------------ shared-memory exchange
+    def attach(self, path: str) -> int:
+        """Map the orchestrator's :class:`~coupler.liggghts.shared.SharedBodies` file; returns the
+        number of bodies its blocks must hold (moving bodies, then the fixed bed)."""
+        total = self.n + self.n_fixed
+        self._shared = SharedBodies(total, path)
+        return total
+
+    def exchange(self, n_steps: int, loads_changed: bool, refresh: bool = False) -> float:
+        """One coupling step through shared memory; returns the new time (s).
+
+        Parameters
+        ----------
+        n_steps : int
+            DEM steps to run (0: none).
+        loads_changed : bool
+            Take the fluid force and torque of the moving bodies from the ``force`` and
+            ``torque`` blocks first (they act from now on, as :meth:`set_fluid_loads`).
+        refresh : bool
+            Write the motion blocks even without steps.
+
+        Notes
+        -----
+        After steps (or with ``refresh``) the blocks ``xcm``, ``vcm``, ``angmom``, ``ex``,
+        ``ey``, ``ez`` hold the state at the current time: ``data_liggghts_to_of`` writes
+        into them directly (``ez = ex x ey``, LIGGGHTS's frame being orthonormal and
+        right-handed). Mass and inertia never change and are not read again.
+        """
+        shared = self._shared
+        if shared is None:
+            raise ExternalCodeError("LIGGGHTS: exchange before attach")
+        started = time.perf_counter()
+        if loads_changed:
+            self._force[: self.n] = shared["force"][: self.n]
+            self._torque[: self.n] = shared["torque"][: self.n]
+            if self._now is None:
+                full = self.lib.motion()
+                self._now = (full["velocity"], full["angular_momentum"])
+            kick_v, kick_l = self.lib.set_fluid_loads(self._force, self._torque, dt=self.dt, vcm=self._now[0],
+                                                      angmom=self._now[1])
+            self._pending_v += kick_v
+            self._pending_l += kick_l
+        loaded = time.perf_counter()
+        if n_steps > 0:
+            self.advance(n_steps)
+        ran = time.perf_counter()
+        if n_steps > 0 or refresh:
+            for block, name in (("xcm", "xcm"), ("vcm", "vcm"), ("angmom", "angmom"), ("ex", "ex_space"),
+                                ("ey", "ey_space")):
+                self.lib.body_vector_into(name, shared[block])
+            # the third axis of the right-handed orthonormal frame (one read fewer)
+            np.cross(shared["ex"], shared["ey"], out=shared["ez"])
+            self._now = (shared["vcm"].copy(), shared["angmom"].copy())
+            if np.any(self._pending_v) or np.any(self._pending_l):
+                shared["vcm"] -= self._pending_v
+                shared["angmom"] -= self._pending_l
+        parts = (loaded - started, ran - loaded, time.perf_counter() - ran)
+        self._exchange_seconds = [a + b for a, b in zip(self._exchange_seconds, parts, strict=True)]
+        self._exchanges += 1
+        return self.time
+
+    _exchange_seconds = (0.0, 0.0, 0.0)
+    _exchanges = 0
+
+    def exchange_timings(self) -> tuple[float, float, float, int]:
+        """Wall time (s) of the :meth:`exchange` parts summed since the last call: loads
+        applied, DEM steps, motion written; and the number of exchanges (the driver
+        benchmark's split). Resets the sums."""
+        out = (*self._exchange_seconds, self._exchanges)
+        self._exchange_seconds, self._exchanges = (0.0, 0.0, 0.0), 0
+        return out
+
+    def fill(self, block: str) -> None:
+        """Write ``fcm`` (total force at the last force evaluation, N) into its shared block."""
+        if self._shared is None or block != "fcm":
+            raise ExternalCodeError(f"LIGGGHTS: cannot fill '{block}'")
+        self.lib.body_vector_into("fcm", self._shared["fcm"])
+
+    def constants(self) -> tuple[FloatArray, FloatArray]:
+        """Mass (kg) and principal moments (kg m2) of the moving bodies, our order."""
+        mass, inertia = self.lib.constants()
+        return mass[: self.n].copy(), inertia[: self.n].copy()
+
+    def atoms(self) -> tuple[FloatArray, FloatArray, npt.NDArray[np.int64]]:
+        """LIGGGHTS's own spheres: centres (m), radii (m) and body (our index, -1: the fixed bed)."""
+        owner = self.lib.atom_body() - 1
+        owner[(owner >= self.n) | (owner < 0)] = -1
+        return self.lib.atom_position(), self.lib.atom_radius(), owner
+
     def set_fluid_loads(self, force: npt.ArrayLike, torque: npt.ArrayLike) -> None:
         """Fluid force (N) and torque (N m) on each moving body, (N, 3), acting from now on."""
+        self._now = None
         self._force[: self.n] = np.asarray(force, dtype=np.float64).reshape(self.n, 3)
         self._torque[: self.n] = np.asarray(torque, dtype=np.float64).reshape(self.n, 3)
         kick_v, kick_l = self.lib.set_fluid_loads(self._force, self._torque, dt=self.dt)
@@ -225,6 +321,7 @@ class LiggghtsSession:
 
         The first half kick after this uses the forces of the last force evaluation.
         """
+        self._now = None
         full = self.lib.motion()
         for name, values in (("position", position), ("velocity", velocity), ("angular_momentum", angular_momentum)):
             full[name][: self.n] = np.asarray(values, dtype=np.float64).reshape(self.n, 3)
@@ -236,6 +333,7 @@ class LiggghtsSession:
     def stop(self, bodies: npt.ArrayLike) -> None:
         """Set the velocity and angular momentum of the given bodies (our indices) to zero."""
         index = np.atleast_1d(np.asarray(bodies, dtype=np.int64))
+        self._now = None
         full = self.lib.motion()
         full["velocity"][index] = self._pending_v[index]
         full["angular_momentum"][index] = self._pending_l[index]
@@ -246,4 +344,7 @@ class LiggghtsSession:
         self.lib.command(line)
 
     def close(self) -> None:
+        if self._shared is not None:
+            self._shared.close()
+            self._shared = None
         self.lib.close()

@@ -2,37 +2,103 @@
 
 LIGGGHTS calls ``MPI_Abort`` on any error, which ends the process that loaded it. The
 orchestrator therefore never loads ``libliggghts.so`` itself: :class:`LiggghtsWorker`
-starts a child process (``multiprocessing``, spawn) that builds the engine (by default
+starts a child Python process that builds the engine (by default
 :class:`coupler.liggghts.session.LiggghtsSession`) and serves method calls over a
-pipe. When the child dies, the parent raises :class:`coupler.errors.ExternalCodeError`
+socket pair. When the child dies, the parent raises :class:`coupler.errors.ExternalCodeError`
 with LIGGGHTS's own error line from its screen/log file, and stays alive; everything it
 wrote before (results, logs) is kept.
 
-Protocol (pickled tuples over a ``multiprocessing.Pipe``):
-``("call", method, args, kwargs)`` -> ``("ok", result)`` or ``("raise", type_name, message)``;
-``("close",)`` -> ``("ok", None)`` and the child exits.
+Start. The child is a fresh interpreter (``python -c``, not ``multiprocessing``): it never
+imports the user's ``__main__``, so a driver script needs no ``if __name__ == "__main__"``
+guard. It gets the parent's ``sys.path`` and the socket's file descriptor.
+
+Life time. The child asks the kernel to kill it when its parent dies
+(``prctl(PR_SET_PDEATHSIG, SIGKILL)``, Linux), and checks that the parent it was started by
+is still its parent right after (the parent could have died before the ``prctl``). So a
+SIGTERM, SIGINT or SIGKILL of the orchestrator leaves no LIGGGHTS behind. The child ignores
+SIGINT: a Ctrl-C in the terminal (which reaches the whole process group) interrupts the
+orchestrator, which then closes the worker.
+
+Timeouts. Every wait for an answer has a limit (``timeout`` s per call); a child that
+gives no answer in time, dead or alive-but-stopped (SIGSTOP), is killed and reported in
+one line. Without an explicit limit it is sized from the measured time per DEM step:
+:func:`call_timeout`.
+
+Protocol (pickled tuples over a ``multiprocessing.connection.Connection``): the first
+message is ``(engine, args, kwargs, cwd)``; then ``("call", method, args, kwargs)`` ->
+``("ok", result)`` or ``("raise", type_name, message)``; ``("close",)`` -> ``("ok", None)``
+and the child exits.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import importlib
-import multiprocessing
+import json
+import math
 import multiprocessing.connection
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
 import traceback
+import weakref
 from pathlib import Path
 from typing import Any
 
 from coupler.errors import CouplerError, ExternalCodeError
 from coupler.liggghts.library import last_error
 
-__all__ = ["LiggghtsWorker", "serve"]
+__all__ = ["LiggghtsWorker", "call_timeout", "serve", "TIMEOUT_FLOOR", "TIMEOUT_MARGIN"]
 
 _ENGINE = "coupler.liggghts.session:LiggghtsSession"
+
+#: Shortest automatic wait for one answer of the worker (s).
+TIMEOUT_FLOOR = 30.0
+#: Automatic wait = this many times the expected duration of the call.
+TIMEOUT_MARGIN = 50.0
+
+_PR_SET_PDEATHSIG = 1
+
+_CHILD = (
+    "import sys, json; sys.path[:0] = json.loads(sys.argv[1]); "
+    "from coupler.liggghts.worker import _child_main; _child_main(int(sys.argv[2]), int(sys.argv[3]))"
+)
+
+
+def call_timeout(n_steps: int, seconds_per_step: float, floor: float = TIMEOUT_FLOOR,
+                 margin: float = TIMEOUT_MARGIN) -> float:
+    """Automatic wait (s) for a call that runs ``n_steps`` DEM steps.
+
+    Parameters
+    ----------
+    n_steps : int
+        DEM steps the call runs (0 for a call that only reads or writes).
+    seconds_per_step : float
+        The longest time per DEM step measured so far (s).
+    floor, margin : float
+        The wait is ``max(floor, margin * n_steps * seconds_per_step)``.
+    """
+    return max(floor, margin * max(0, int(n_steps)) * max(0.0, seconds_per_step))
 
 
 def _load(path: str) -> Any:
     module, _, name = path.partition(":")
     return getattr(importlib.import_module(module), name)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Be killed when the parent dies (Linux); exit now if it is already gone."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the parent's close and finalizer remain
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(3)
 
 
 def serve(conn: multiprocessing.connection.Connection, engine: str, args: tuple, kwargs: dict) -> None:
@@ -66,6 +132,35 @@ def serve(conn: multiprocessing.connection.Connection, engine: str, args: tuple,
     conn.close()
 
 
+def _child_main(fd: int, parent_pid: int) -> None:
+    """Entry of the child interpreter (see the module docstring)."""
+    _die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    conn = multiprocessing.connection.Connection(fd)
+    engine, args, kwargs, cwd = conn.recv()
+    if cwd is not None:
+        os.chdir(cwd)
+    serve(conn, engine, args, kwargs)
+
+
+def _process_state(pid: int) -> str:
+    """One-letter state of a process from /proc (``T`` stopped, ``Z`` zombie), ``?`` if unknown."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return "?"
+    return text.rsplit(")", 1)[-1].split()[0]
+
+
+def _end(process: subprocess.Popen) -> None:
+    """Kill a child (a stopped one too) and reap it."""
+    if process.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            process.kill()
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        process.wait(5.0)
+
+
 class LiggghtsWorker:
     """A LIGGGHTS engine in a child process, called like a local object.
 
@@ -82,11 +177,16 @@ class LiggghtsWorker:
         ``log_path`` and ``screen_path`` keyword arguments).
     startup_timeout : float
         Seconds to wait for the engine to be built.
+    timeout : float or None
+        Seconds to wait for the answer to each call; None: :func:`call_timeout` of the
+        call's ``steps`` (see :meth:`call`).
+    cwd : str or Path, optional
+        Working folder of the child (relative file names in the input resolve there).
 
     Examples
     --------
     >>> with LiggghtsWorker(script, log_path=log, screen_path=screen, ...) as dem:  # doctest: +SKIP
-    ...     dem.call("advance", 100)
+    ...     dem.call("advance", 100, steps=100)
     """
 
     def __init__(
@@ -95,47 +195,94 @@ class LiggghtsWorker:
         engine: str = _ENGINE,
         error_files: tuple[str | Path, ...] | None = None,
         startup_timeout: float = 600.0,
+        timeout: float | None = None,
+        cwd: str | Path | None = None,
         **kwargs: Any,
     ) -> None:
-        context = multiprocessing.get_context("spawn")
-        self._conn, child = context.Pipe()
         if error_files is None:
             error_files = tuple(kwargs[k] for k in ("screen_path", "log_path") if k in kwargs)
         self._error_files = tuple(error_files)
-        self._process = context.Process(target=serve, args=(child, engine, args, kwargs), daemon=True)
-        self._process.start()
-        child.close()
+        self.timeout = timeout
+        #: Longest measured wall time per DEM step (s), from the start and the calls with steps.
+        self.seconds_per_step = 0.0
+        parent, child = socket.socketpair()
+        paths = [p for p in sys.path if p]
+        command = [sys.executable, "-c", _CHILD, json.dumps(paths), str(child.fileno()), str(os.getpid())]
         self._closed = False
-        if not self._conn.poll(startup_timeout):
-            self._kill()
-            raise ExternalCodeError(f"LIGGGHTS worker did not start within {startup_timeout:g} s")
-        self._answer()
+        started = time.perf_counter()
+        try:
+            self._process = subprocess.Popen(command, pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL,
+                                             close_fds=True)
+        except OSError as exc:
+            parent.close()
+            raise ExternalCodeError(f"LIGGGHTS worker: cannot start {sys.executable} ({exc.strerror})") from None
+        finally:
+            child.close()
+        self._conn = multiprocessing.connection.Connection(parent.detach())
+        # a forgotten worker is killed when this object goes or the interpreter exits
+        self._finalizer = weakref.finalize(self, _end, self._process)
+        self._send((engine, args, kwargs, None if cwd is None else str(cwd)))
+        self._answer(startup_timeout if timeout is None else timeout, "starting")
+        # the start ran LIGGGHTS's first (setup) step: an upper bound of a step's time
+        self.seconds_per_step = time.perf_counter() - started
+
+    @property
+    def pid(self) -> int:
+        """Process id of the child."""
+        return self._process.pid
 
     @property
     def alive(self) -> bool:
         """True while the child process runs."""
-        return self._process.is_alive()
+        return self._process.poll() is None
 
     @property
     def exitcode(self) -> int | None:
-        return self._process.exitcode
+        return self._process.poll()
 
     def _kill(self) -> None:
-        if self._process.is_alive():
-            self._process.kill()
-        self._process.join(5.0)
+        _end(self._process)
+
+    def _where(self) -> str:
+        return f" (log: {self._error_files[-1]})" if self._error_files else ""
 
     def _died(self) -> ExternalCodeError:
-        self._process.join(10.0)
+        try:
+            self._process.wait(10.0)
+        except subprocess.TimeoutExpired:
+            self._kill()
         self._closed = True
         message = last_error(*self._error_files)
-        code = self._process.exitcode
-        where = f" (log: {self._error_files[-1]})" if self._error_files else ""
+        code = self._process.returncode
         if message is None:
             message = f"worker process ended with exit code {code} without an ERROR line"
-        return ExternalCodeError(f"LIGGGHTS: {message}{where}")
+        return ExternalCodeError(f"LIGGGHTS: {message}{self._where()}")
 
-    def _answer(self) -> Any:
+    def _silent(self, limit: float, doing: str) -> ExternalCodeError:
+        state = _process_state(self._process.pid)
+        how = "is stopped (SIGSTOP)" if state in ("T", "t") else "did not answer"
+        pid = self._process.pid
+        self._kill()
+        self._closed = True
+        self._conn.close()
+        return ExternalCodeError(
+            f"LIGGGHTS worker (pid {pid}) {how} within {limit:g} s while {doing}; it was killed "
+            f"(coupling.timeout){self._where()}"
+        )
+
+    def _send(self, message: tuple) -> None:
+        try:
+            self._conn.send(message)
+        except (BrokenPipeError, ConnectionResetError, OSError):
+            raise self._died() from None
+
+    def _answer(self, limit: float, doing: str) -> Any:
+        try:
+            ready = self._conn.poll(limit)
+        except (EOFError, OSError):
+            raise self._died() from None
+        if not ready:
+            raise self._silent(limit, doing)
         try:
             reply = self._conn.recv()
         except (EOFError, ConnectionResetError, OSError):
@@ -147,19 +294,38 @@ class LiggghtsWorker:
             raise ExternalCodeError(message) if kind == "ExternalCodeError" else CouplerError(message)
         raise CouplerError(f"LIGGGHTS worker: {kind}: {message}")
 
-    def call(self, method: str, *args: Any, **kwargs: Any) -> Any:
-        """Call ``method`` of the engine in the child and return its result."""
+    def call(self, method: str, *args: Any, steps: int = 0, **kwargs: Any) -> Any:
+        """Call ``method`` of the engine in the child and return its result.
+
+        Parameters
+        ----------
+        method : str
+            Engine method.
+        *args, **kwargs
+            Its arguments.
+        steps : int
+            DEM steps the call runs: sizes the automatic timeout and the measured time per step.
+        """
         if self._closed:
             raise ExternalCodeError("LIGGGHTS worker is closed")
-        try:
-            self._conn.send(("call", method, args, kwargs))
-        except (BrokenPipeError, OSError):
-            raise self._died() from None
-        return self._answer()
+        limit = self.timeout if self.timeout is not None else call_timeout(steps, self.seconds_per_step)
+        started = time.perf_counter()
+        self._send(("call", method, args, kwargs))
+        result = self._answer(limit, f"running '{method}'")
+        if steps > 0:
+            elapsed = time.perf_counter() - started
+            per_step = elapsed / steps
+            if math.isfinite(per_step):
+                self.seconds_per_step = max(self.seconds_per_step, per_step) if self._calls_timed else per_step
+                self._calls_timed = True
+        return result
+
+    _calls_timed = False
 
     def close(self) -> None:
         """Close the engine and end the child (idempotent)."""
         if self._closed:
+            self._finalizer()
             return
         self._closed = True
         try:
@@ -168,8 +334,9 @@ class LiggghtsWorker:
                 self._conn.recv()
         except (BrokenPipeError, EOFError, OSError):
             pass
-        self._process.join(30.0)
-        self._kill()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self._process.wait(30.0)
+        self._finalizer()
         self._conn.close()
 
     def __enter__(self) -> LiggghtsWorker:

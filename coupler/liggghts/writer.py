@@ -289,7 +289,7 @@ def _template_line(
 ) -> str:
     line = (
         f"fix             {name} all particletemplate/multisphere {seed} atom_type {atom_type} "
-        f"density constant {_g(density)} nspheres {n_spheres} ntry 1000000 spheres file {spheres_file} "
+        f"density constant {_g(density)} nspheres {n_spheres} ntry 1000000 spheres file {spheres_file.name} "
         f"scale 1.0 type {ms_type}"
     )
     if mass is not None and inertia is not None:
@@ -453,8 +453,10 @@ def write_input(
     lo, hi = case.domain.lower, case.domain.upper
     box = " ".join(f"{_g(lo[a])} {_g(hi[a])}" for a in range(3))
     smallest = min(float(t.radii.min()) for t in templates)
+    # No case string reaches the input (names, descriptions, paths: LIGGGHTS would execute a
+    # `shell` line or expand `$` in them); the sphere files are named relative to work_dir,
+    # where the worker runs. Everything below is a number or a keyword written here.
     values = {
-        "case_name": case.name,
         "boundary": _boundary(case),
         "box": box,
         "n_types": str(wall_type),
@@ -476,7 +478,11 @@ def write_input(
         template = string.Template(template_path.read_text())
     except OSError as exc:
         raise CouplerError(f"{template_path}: cannot read the LIGGGHTS input template ({exc.strerror})") from None
-    text = template.substitute(values)
+    try:
+        text = template.substitute(values)
+    except (KeyError, ValueError) as exc:
+        raise CouplerError(f"{template_path}: placeholder {exc} is not one the writer fills "
+                           f"(valid: {', '.join(sorted(values))})") from None
     script = work / "in.clumps"
     script.write_text(text)
     planes = tuple(("xyz".index(plane[0]), float(value)) for plane, value in wall_planes(case))
