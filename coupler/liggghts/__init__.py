@@ -27,10 +27,8 @@ Modules: :mod:`~coupler.liggghts.writer` (case -> LIGGGHTS input from
 :mod:`~coupler.liggghts.run` (DEM-only runs).
 """
 
-from coupler.liggghts.participant import LiggghtsParticipant
-from coupler.liggghts.run import open_session, run_liggghts, run_liggghts_steps
-from coupler.liggghts.worker import LiggghtsWorker
-from coupler.liggghts.writer import LiggghtsInput, write_input
+import importlib
+from typing import Any
 
 __all__ = [
     "LiggghtsInput",
@@ -41,3 +39,21 @@ __all__ = [
     "run_liggghts_steps",
     "write_input",
 ]
+
+_HOME = {
+    "LiggghtsInput": "writer",
+    "LiggghtsParticipant": "participant",
+    "LiggghtsWorker": "worker",
+    "open_session": "run",
+    "run_liggghts": "run",
+    "run_liggghts_steps": "run",
+    "write_input": "writer",
+}
+
+
+def __getattr__(name: str) -> Any:
+    # lazy, so that the worker process (which imports coupler.liggghts.worker) loads neither
+    # numba nor h5py
+    if name in _HOME:
+        return getattr(importlib.import_module(f"coupler.liggghts.{_HOME[name]}"), name)
+    raise AttributeError(f"module 'coupler.liggghts' has no attribute '{name}'")

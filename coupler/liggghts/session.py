@@ -224,7 +224,7 @@ class LiggghtsSession:
                                 ("ey", "ey_space")):
                 self.lib.body_vector_into(name, shared[block])
             # the third axis of the right-handed orthonormal frame (one read fewer)
-            np.cross(shared["ex"], shared["ey"], out=shared["ez"])
+            shared["ez"][...] = np.cross(shared["ex"], shared["ey"])
             self._now = (shared["vcm"].copy(), shared["angmom"].copy())
             if np.any(self._pending_v) or np.any(self._pending_l):
                 shared["vcm"] -= self._pending_v

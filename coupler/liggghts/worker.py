@@ -52,7 +52,7 @@ from typing import Any
 from coupler.errors import CouplerError, ExternalCodeError
 from coupler.liggghts.library import last_error
 
-__all__ = ["LiggghtsWorker", "call_timeout", "serve", "TIMEOUT_FLOOR", "TIMEOUT_MARGIN"]
+__all__ = ["STARTUP_FLOOR", "TIMEOUT_FLOOR", "TIMEOUT_MARGIN", "LiggghtsWorker", "call_timeout", "serve"]
 
 _ENGINE = "coupler.liggghts.session:LiggghtsSession"
 
@@ -60,6 +60,10 @@ _ENGINE = "coupler.liggghts.session:LiggghtsSession"
 TIMEOUT_FLOOR = 30.0
 #: Automatic wait = this many times the expected duration of the call.
 TIMEOUT_MARGIN = 50.0
+
+#: Shortest wait for the start (interpreter, LIGGGHTS's setup and the insertion), also under an
+#: explicit shorter ``timeout`` (s).
+STARTUP_FLOOR = 60.0
 
 _PR_SET_PDEATHSIG = 1
 
@@ -179,7 +183,7 @@ class LiggghtsWorker:
         Seconds to wait for the engine to be built.
     timeout : float or None
         Seconds to wait for the answer to each call; None: :func:`call_timeout` of the
-        call's ``steps`` (see :meth:`call`).
+        call's ``steps`` (see :meth:`call`). The start waits at least :data:`STARTUP_FLOOR`.
     cwd : str or Path, optional
         Working folder of the child (relative file names in the input resolve there).
 
@@ -222,7 +226,7 @@ class LiggghtsWorker:
         # a forgotten worker is killed when this object goes or the interpreter exits
         self._finalizer = weakref.finalize(self, _end, self._process)
         self._send((engine, args, kwargs, None if cwd is None else str(cwd)))
-        self._answer(startup_timeout if timeout is None else timeout, "starting")
+        self._answer(startup_timeout if timeout is None else max(timeout, STARTUP_FLOOR), "starting")
         # the start ran LIGGGHTS's first (setup) step: an upper bound of a step's time
         self.seconds_per_step = time.perf_counter() - started
 
