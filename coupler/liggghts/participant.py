@@ -215,6 +215,25 @@ class LiggghtsParticipant(DemParticipant):
         """The DEM step of the input (s)."""
         return self.dem_dt
 
+    def set_substep_dt(self, dt: float) -> None:
+        """Shorten the DEM step to ``dt`` (s), e.g. to a whole number of steps per output interval.
+
+        Refused above the step of the input (which the contact law's step rule chose).
+        """
+        if not (0.0 < dt <= self.dem_dt * (1.0 + 1e-12)):
+            raise CouplerError(f"liggghts: the DEM step {dt:g} s may only be shortened (input: {self.dem_dt:g} s)")
+        self._dem.call("set_timestep", float(dt))
+        self.dem_dt = float(dt)
+
+    def diagnostics(self) -> dict[str, Any]:
+        """DEM steps, the step (s) and LIGGGHTS's own time since the last call (s): loads, ``run``, motion."""
+        out: dict[str, Any] = {"dem_steps": self.steps, "dt_s": self.dem_dt, "bodies": self.n_bodies}
+        if self._worker is not None:
+            loads, run, motion, exchanges = self._dem.call("exchange_timings")
+            out.update(last_loads_seconds=loads, last_run_seconds=run, last_motion_seconds=motion,
+                       exchanges_timed=exchanges)
+        return out
+
     def _send_loads(self) -> None:
         assert self._shared is not None
         live = self._live

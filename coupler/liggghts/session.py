@@ -8,6 +8,7 @@ body index, not LIGGGHTS's tags; the map is checked once after insertion).
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -342,6 +343,13 @@ class LiggghtsSession:
     def command(self, line: str) -> None:
         """Pass one LIGGGHTS command through (diagnostics and tests)."""
         self.lib.command(line)
+
+    def set_timestep(self, dt: float) -> None:
+        """Change the DEM step (s) between runs (LIGGGHTS's ``timestep`` command)."""
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ExternalCodeError(f"LIGGGHTS: timestep must be > 0 (got {dt})")
+        self.lib.command(f"timestep {float(dt)!r}")
+        self.dt = float(dt)
 
     def close(self) -> None:
         if self._shared is not None:
