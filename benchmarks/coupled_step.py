@@ -1,6 +1,6 @@
 """Coupled step, side by side: native/native against openfoam/liggghts on one flume window.
 
-Scene: a window of the gravel flume (0.64 x 0.32 x 0.32 m, 8 mm cells: 102,400 cells; water 0.2 m
+Scene: a window of the gravel flume (0.64 x 0.32 x 0.4 m, 8 mm cells: 128,000 cells; water 0.3 m
 deep at 1 m/s over the rough fixed base; about 50 thesis clumps of 40-70 mm dropped into the water)
 run for the same fixed fluid step on both pairings:
 
@@ -41,11 +41,11 @@ from coupler.simulation import Simulation  # noqa: E402
 CASE = """
 name = "coupled_step_window"
 [domain]
-upper = [0.64, 0.32, 0.32]
+upper = [0.64, 0.32, 0.4]
 cell_size = {cell}
 [fluid]
 free_surface = true
-water_depth = 0.2
+water_depth = 0.3
 initial_velocity = [1.0, 0.0, 0.0]
 [turbulence]
 model = "smagorinsky"
@@ -65,7 +65,7 @@ density = 2650.0
 count = 50
 seed = 5
 placement = "random"
-region = {{ lower = [0.0, 0.0, 0.04], upper = [0.64, 0.32, 0.19] }}
+region = {{ lower = [0.0, 0.0, 0.04], upper = [0.64, 0.32, 0.30] }}
 [[grains.classes]]
 name = "D40"
 diameter = 0.040
@@ -134,7 +134,11 @@ def run(fluid: str, dem: str, ranks: int, steps: int, cell: float, dt: float, wo
 def split(rec: Recorder, skip: int) -> dict[str, float]:
     rows = rec.steps[skip:]
     keys = ("total", "fluid", "fluid_own", "exchange", "force", "dem", "dem_own", "bodies", "solid_map", "solid_write")
-    return {k: 1e3 * float(np.nanmean([r[k] for r in rows])) for k in keys}
+    out = {}
+    for k in keys:
+        values = np.array([r[k] for r in rows], dtype=np.float64)
+        out[k] = 1e3 * float(values[np.isfinite(values)].mean()) if np.isfinite(values).any() else float("nan")
+    return out
 
 
 def main() -> int:
