@@ -1,6 +1,6 @@
 """The ``coupler`` command: parses, calls, prints; no physics here.
 
-Verbs: ``validate``, ``new``, ``grains``, ``doctor``, ``run``, ``setup``. Every verb that
+Verbs: ``validate``, ``new``, ``grains``, ``doctor``, ``run``, ``setup``, ``report``, ``compare``. Every verb that
 takes a case takes ``--set KEY=VALUE`` (repeatable, dotted key paths). Errors print one
 line on stderr and exit with status 2, without a traceback.
 """
@@ -65,6 +65,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="run folder (must not exist unless --force)")
     p.add_argument("--force", action="store_true", help="replace an existing run folder")
     _add_set(p)
+
+    p = sub.add_parser("report", help="the thesis's chapter-6 analyses of a run as HTML (+ report.json)")
+    p.add_argument("run_dir", type=Path, help="a run folder holding results.h5")
+    p.add_argument("--out", type=Path, default=None, help="HTML file (default RUN_DIR/report.html)")
+    p.add_argument("--from", dest="t_from", type=float, default=None, metavar="T", help="window start (s)")
+    p.add_argument("--to", dest="t_to", type=float, default=None, metavar="T", help="window end (s)")
+
+    p = sub.add_parser("compare", help="compare runs with the first, and with measurements; exit 1 if any is flagged")
+    p.add_argument("runs", nargs="+", type=Path, help="run folders; the first is the reference")
+    p.add_argument("--measurements", type=Path, default=None, metavar="FILE.csv",
+                   help="CSV with columns t, quantity, value[, uncertainty]")
+    p.add_argument("--tolerance", type=float, default=0.05, metavar="X", help="relative difference flagged (0.05)")
+    p.add_argument("--out", type=Path, default=None, help="HTML file (default: compare.html in the reference run)")
 
     p = sub.add_parser("setup", help="install OpenFOAM/LIGGGHTS and build the OpenFOAM plugin")
     p.add_argument("setup_args", nargs=argparse.REMAINDER, help="arguments passed to the setup step")
@@ -212,13 +225,54 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from coupler.analysis import Window
+    from coupler.analysis.report import write_report
+
+    html_path, json_path, report = write_report(args.run_dir, args.out, Window(args.t_from, args.t_to))
+    print(f"{html_path}: {len(report.numbers) - 1} analyses; numbers in {json_path}")
+    for key, why in report.skipped.items():
+        print(f"  skipped {key}: {why}")
+    for key, why in report.failed.items():
+        print(f"  FAILED {key}: {why}", file=sys.stderr)
+    return 1 if report.failed else 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from coupler.analysis.compare import compare_runs, write_comparison
+
+    cmp = compare_runs(args.runs, measurements=args.measurements, tolerance=args.tolerance)
+    out = args.out if args.out is not None else args.runs[0] / "compare.html"
+    html_path, json_path = write_comparison(cmp, out)
+    for d in cmp.differences:
+        mark = "FLAG" if d.flagged else "ok  "
+        print(f"{mark} {d.run}: {d.name} = {d.value:.6g} (relative {d.relative:.3g}) {d.detail}")
+    for m in cmp.measurements:
+        mark = "FLAG" if m["flagged"] else "ok  "
+        print(f"{mark} {m['run']}: {m['quantity']} at t = {m['t']:g} s: model {m['model']:.6g}, measured "
+              f"{m['measured']:.6g}, error {m['error']:.3g}")
+    for s in cmp.skipped:
+        print(f"  not compared: {s}")
+    print(f"{html_path}: {'differences above the tolerance' if cmp.any_flagged else 'nothing flagged'}; {json_path}")
+    return 1 if cmp.any_flagged else 0
+
+
 def _setup(args: argparse.Namespace) -> int:
     from coupler.foam.setup import main_setup
 
     return int(main_setup(list(args.setup_args)))
 
 
-VERBS = {"validate": _validate, "new": _new, "grains": _grains, "doctor": _doctor, "run": _run, "setup": _setup}
+VERBS = {
+    "validate": _validate,
+    "new": _new,
+    "grains": _grains,
+    "doctor": _doctor,
+    "run": _run,
+    "setup": _setup,
+    "report": _report,
+    "compare": _compare,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
