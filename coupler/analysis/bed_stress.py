@@ -112,6 +112,37 @@ def water_surface(z: FloatArray, alpha_water: FloatArray, z_lower: float) -> Flo
     return z_lower + alpha_water.sum(axis=-1) * _spacing(z)
 
 
+def hydrostatic_surface(z: FloatArray, pressure: FloatArray, density: float, g: float) -> FloatArray:
+    """Water-surface elevation (m) per column from the gauge pressure: z_k + P_k / (rho g) at the highest
+    cell k whose pressure exceeds half a cell of water (exact for a hydrostatic column, P = 0 at the surface)."""
+    dz = _spacing(z)
+    above = pressure > 0.5 * density * g * dz
+    k = np.where(above.any(axis=-1), pressure.shape[-1] - 1 - np.argmax(above[..., ::-1], axis=-1), 0)
+    p_k = np.take_along_axis(pressure, k[..., None], axis=-1)[..., 0]
+    return np.asarray(z)[k] + np.clip(p_k, 0.0, None) / (density * g)
+
+
+def surface_of_snapshot(run: RunData, snapshot: int) -> tuple[FloatArray, str]:
+    """The water surface (nx, ny) of a snapshot and where it came from.
+
+    From ``alpha_water`` (column integral) when it is stored and not 1 everywhere; otherwise from
+    the pressure (:func:`hydrostatic_surface`). A free-surface run whose alpha_water is 1 in every
+    cell has not stored its water fraction (the native coupled path did so up to this version).
+    """
+    _x, _y, z = run.coordinates
+    lower, _ = run.domain_bounds
+    if "alpha_water" in run.fluid_fields:
+        aw = run.fluid("alpha_water", snapshot)
+        if float(aw.min()) < 0.999:
+            return water_surface(z, aw, float(lower[2])), "alpha_water column integral"
+    if "pressure" in run.fluid_fields:
+        g = float(np.linalg.norm(run.gravity))
+        return hydrostatic_surface(z, run.fluid("pressure", snapshot), run.water[0], g), (
+            "hydrostatic from the pressure (alpha_water absent or 1 in every cell)"
+        )
+    raise ValueError("neither alpha_water nor pressure is stored")
+
+
 @dataclass
 class BedStress:
     """Eq. (6.1) over a window.
@@ -136,6 +167,7 @@ class BedStress:
     has_nu_t: bool
     y_range: tuple[float, float]
     water_density: float
+    surface_source: str = ""
 
     @property
     def interior(self) -> npt.NDArray[np.bool_]:
@@ -159,6 +191,7 @@ class BedStress:
             "snapshot_times_s": self.snapshot_times.tolist(),
             "y_range_m": list(self.y_range),
             "nu_t_stored": self.has_nu_t,
+            "water_surface_source": self.surface_source,
             "tau_mean_Pa": self.mean,
             "tau_mean_over_all_x_Pa": float(np.mean(self.tau)),
             "interior_x_range_m": [float(self.x[self.interior][0]), float(self.x[self.interior][-1])],
@@ -182,6 +215,7 @@ def bed_stress_of_run(
         snaps = np.array([len(run.fluid_time) - 1])
     profiles = []
     surfaces = []
+    surface_source = "none"
     for s in snaps:
         p = run.fluid("pressure", s)
         vel = run.fluid("velocity", s)
@@ -191,8 +225,11 @@ def bed_stress_of_run(
         nu_eff = nu_w + (run.fluid("nu_t", s) if has_nu_t else 0.0)
         fx = force_density_x(x, y, z, p, vel, density, np.broadcast_to(nu_eff, p.shape))
         profiles.append(bed_stress_profile(y, z, alpha, fx, y_range=y_range))
-        if "alpha_water" in run.fluid_fields:
-            surfaces.append(water_surface(z, aw, float(lower[2])).mean(axis=1))
+        try:
+            surf, surface_source = surface_of_snapshot(run, int(s))
+            surfaces.append(surf.mean(axis=1))
+        except ValueError:
+            surface_source = "none"
     yr = (float(y[0]), float(y[-1])) if y_range is None else y_range
     tau_s = np.array(profiles)
     return BedStress(
@@ -204,6 +241,7 @@ def bed_stress_of_run(
         has_nu_t=has_nu_t,
         y_range=yr,
         water_density=rho_w,
+        surface_source=surface_source,
     )
 
 

@@ -558,5 +558,7 @@ def write_comparison(cmp: Comparison, out: str | Path) -> tuple[Path, Path]:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(render_html(cmp), encoding="utf-8")
     js = out.with_name(out.stem + ".json")
-    js.write_text(json.dumps(cmp.to_json(), indent=1, default=_num) + "\n")
+    from coupler.analysis.report import clean_json
+
+    js.write_text(json.dumps(clean_json(cmp.to_json()), indent=1, allow_nan=False) + "\n")
     return out, js

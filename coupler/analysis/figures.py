@@ -7,7 +7,7 @@ import io
 
 import numpy as np
 
-__all__ = ["new_figure", "png_bytes", "png_data_uri", "pixel_variance", "class_colours"]
+__all__ = ["new_figure", "png_bytes", "png_data_uri", "pixel_variance", "coloured_fraction", "class_colours"]
 
 
 def new_figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (8.0, 4.5)):
@@ -47,3 +47,15 @@ def class_colours(n: int) -> list:
 
     cmap = matplotlib.colormaps["viridis"]
     return [cmap(0.9 * k / max(1, n - 1)) for k in range(n)]
+
+
+def coloured_fraction(png: bytes, spread: float = 0.1) -> float:
+    """Share of the pixels that are coloured (max - min of R, G, B above ``spread``): the data, not the black
+    and grey of the axes, so an empty frame of axes gives 0."""
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(io.BytesIO(png), format="png")
+    if img.ndim < 3:
+        return 0.0
+    rgb = img[..., :3]
+    return float(np.mean(rgb.max(axis=-1) - rgb.min(axis=-1) > spread))

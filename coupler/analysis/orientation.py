@@ -96,6 +96,7 @@ class Orientation:
 
 
 def _mean(v: FloatArray) -> float | None:
+    v = v[np.isfinite(v)]
     return float(np.mean(v)) if len(v) else None
 
 
@@ -141,7 +142,8 @@ def orientation(
             if force is None or submerged_weight is None or not len(events):
                 store[kind] = np.zeros(0)
             else:
-                store[kind] = force[frames, bodies, 0] / submerged_weight[bodies]
+                w = submerged_weight[bodies]
+                store[kind] = np.divide(force[frames, bodies, 0], w, out=np.full(len(w), np.nan), where=w > 0)
     return result
 
 

@@ -21,7 +21,7 @@ from coupler.analysis import velocity_profile as vprofile
 from coupler.analysis.figures import png_bytes, png_data_uri
 from coupler.analysis.run import WHOLE_RUN, RunData, Window, open_run
 
-__all__ = ["Report", "build_report", "write_report", "ANALYSES", "depth_slope_stress"]
+__all__ = ["Report", "build_report", "write_report", "ANALYSES", "depth_slope_stress", "clean_json"]
 
 #: Section order of the report (key, title, thesis figures).
 ANALYSES = [
@@ -61,14 +61,12 @@ def depth_slope_stress(run: RunData, window: Window, bed_elevation: float) -> tu
     S = -dz_s/dx (straight-line fit of the cross-stream and time mean surface over the middle 80 %
     of the flume) + g_x/|g| (a tilted gravity is a bed slope).
     """
-    x, _y, z = run.coordinates
-    lower, _ = run.domain_bounds
+    x, _y, _z = run.coordinates
     snaps = run.fluid_snapshots(window)
     if len(snaps) == 0:
         snaps = np.array([len(run.fluid_time) - 1])
-    surf = np.mean(
-        [bed_stress.water_surface(z, run.fluid("alpha_water", s), float(lower[2])).mean(axis=1) for s in snaps], axis=0
-    )
+    surfaces = [bed_stress.surface_of_snapshot(run, int(s)) for s in snaps]
+    surf = np.mean([sf.mean(axis=1) for sf, _ in surfaces], axis=0)
     n = len(x)
     sel = slice(int(0.1 * n), max(int(0.1 * n) + 2, int(math.ceil(0.9 * n))))
     slope = -float(np.polyfit(x[sel], surf[sel], 1)[0]) if n >= 2 else 0.0
@@ -77,7 +75,13 @@ def depth_slope_stress(run: RunData, window: Window, bed_elevation: float) -> tu
     s_total = slope + float(g[0]) / gnorm
     depth = float(np.mean(surf) - bed_elevation)
     tau = run.water[0] * gnorm * depth * s_total
-    return tau, {"depth_m": depth, "surface_slope": slope, "bed_slope_from_gravity": float(g[0]) / gnorm, "tau_Pa": tau}
+    return tau, {
+        "surface_source": surfaces[0][1],
+        "depth_m": depth,
+        "surface_slope": slope,
+        "bed_slope_from_gravity": float(g[0]) / gnorm,
+        "tau_Pa": tau,
+    }
 
 
 def _fig(report: Report, key: str, name: str, fig) -> None:
@@ -172,7 +176,7 @@ def _build(run: RunData, window: Window) -> Report:
         stress = results.get("stress")
         if stress is not None:
             tau, source = stress.mean, "Eq. (6.1) stress"
-        elif run.has_fluid and "alpha_water" in run.fluid_fields:
+        elif run.has_fluid and ("alpha_water" in run.fluid_fields or "pressure" in run.fluid_fields):
             surf = results.get("surface")
             bed_z = float(surf[0].height.mean()) if surf else run.floor
             tau, info = depth_slope_stress(run, window, bed_z)
@@ -340,15 +344,22 @@ def write_report(
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(render_html(report), encoding="utf-8")
     json_path = out_path.with_name("report.json")
-    json_path.write_text(json.dumps(report.to_json(), indent=1, allow_nan=False, default=_json_default) + "\n")
+    json_path.write_text(json.dumps(clean_json(report.to_json()), indent=1, allow_nan=False) + "\n")
     return out_path, json_path, report
 
 
-def _json_default(obj: object) -> object:
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return _f(float(obj))
+def clean_json(obj: object) -> object:
+    """Plain JSON values: numpy scalars and arrays converted, NaN and infinities as null."""
+    if isinstance(obj, dict):
+        return {str(k): clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [clean_json(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"not JSON: {type(obj).__name__}")
+        return clean_json(obj.tolist())
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return _f(float(obj))
+    return obj

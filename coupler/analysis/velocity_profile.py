@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from coupler.analysis.bed_stress import surface_of_snapshot
 from coupler.analysis.run import WHOLE_RUN, RunData, Window
 
 __all__ = [
@@ -185,8 +186,13 @@ def velocity_profile_of_run(
         u, ws = mean_profile(vel[..., 0], w, x, y, x_range, y_range)
         profiles.append(u)
         weights.append(ws)
-        surfaces.append(float(lower[2] + aw.sum(axis=2).mean() * (z[1] - z[0])))
-    u = np.nanmean(np.array(profiles), axis=0)
+        try:
+            surfaces.append(float(surface_of_snapshot(run, int(s))[0].mean()))
+        except ValueError:
+            surfaces.append(float(z[-1]))
+    stack = np.array(profiles)
+    seen = np.isfinite(stack)
+    u = np.where(seen.any(axis=0), np.where(seen, stack, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1), np.nan)
     share = np.mean(weights, axis=0) / max(1, np.count_nonzero(np.ones((len(x), len(y)))))
     surface = float(np.mean(surfaces))
     top = bed + layer_top_fraction * (surface - bed)
