@@ -108,13 +108,13 @@ def mean_profile(
     x_range: tuple[float, float] | None = None,
     y_range: tuple[float, float] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Fluid-weighted mean of u over an x-y region per z level: (u (nz,), weight sum (nz,))."""
+    """Fluid-weighted mean of u over an x-y region per z level: (u (nz,), mean fluid weight (nz,) in [0, 1])."""
     sx = np.ones(len(x), bool) if x_range is None else (x >= x_range[0]) & (x <= x_range[1])
     sy = np.ones(len(y), bool) if y_range is None else (y >= y_range[0]) & (y <= y_range[1])
     w = weight[sx][:, sy]
     uw = (velocity_x[sx][:, sy] * w).sum(axis=(0, 1))
     ws = w.sum(axis=(0, 1))
-    return np.where(ws > 0, uw / np.where(ws > 0, ws, 1.0), np.nan), ws
+    return np.where(ws > 0, uw / np.where(ws > 0, ws, 1.0), np.nan), ws / max(1, w.shape[0] * w.shape[1])
 
 
 @dataclass
@@ -193,7 +193,7 @@ def velocity_profile_of_run(
     stack = np.array(profiles)
     seen = np.isfinite(stack)
     u = np.where(seen.any(axis=0), np.where(seen, stack, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1), np.nan)
-    share = np.mean(weights, axis=0) / max(1, np.count_nonzero(np.ones((len(x), len(y)))))
+    share = np.mean(weights, axis=0)
     surface = float(np.mean(surfaces))
     top = bed + layer_top_fraction * (surface - bed)
     layer = (z > bed) & (z <= top) & np.isfinite(u) & (share > 0.5) & (u > 0)
