@@ -6,7 +6,11 @@ the downstream end per unit time, by size class"):
 - the **outlet**: every grain whose ``exit_time`` lies in the window and that left through the
   downstream face (x at or beyond the box end) counts its volume once;
 - a **cross-section** x = x_c: each crossing of a grain's centre of mass between two frames counts
-  +V downstream and -V upstream (net flux; positions are unwrapped along periodic axes).
+  +V downstream and -V upstream (net flux; positions are unwrapped along periodic axes, and in a
+  periodic flume every image x_c + k L of the section counts);
+- the **flume mean** (no station): q_s = sum_i V_i u_x,i / (L W), the volume flux of all the grains
+  over the bed area, averaged over the frames of the window; the same rate as the section's in
+  steady uniform transport, with much less counting noise.
 
 The rate is q_s = sum V / (T W) (m2/s), W the flume width, T the window length; the time series
 uses bins of ``bin_width`` s. Its dimensionless form is the Einstein number
@@ -29,6 +33,7 @@ __all__ = [
     "Bedload",
     "outlet_transport",
     "section_crossings",
+    "flume_mean_flux",
     "bedload_of_run",
     "meyer_peter_muller",
     "wong_parker",
@@ -93,9 +98,11 @@ class Bedload:
     outlet_series: FloatArray
     section_series: FloatArray
     mean_diameter: float
+    flume_rate: FloatArray | None = None
     shields: float | None = None
     shields_source: str = ""
     einstein: float | None = None
+    einstein_rate: str = ""
     density_ratio: float = 2.65
 
     @property
@@ -114,11 +121,13 @@ class Bedload:
             "mean_diameter_m": self.mean_diameter,
             "outlet_rate_total_m2_per_s": self.outlet_total,
             "section_rate_total_m2_per_s": self.section_total,
+            "flume_mean_rate_total_m2_per_s": None if self.flume_rate is None else float(self.flume_rate.sum()),
             "per_class": {
                 name: {
                     "outlet_rate_m2_per_s": float(self.outlet_rate[k]),
                     "outlet_count": int(self.outlet_count[k]),
                     "section_rate_m2_per_s": float(self.section_rate[k]),
+                    "flume_mean_rate_m2_per_s": None if self.flume_rate is None else float(self.flume_rate[k]),
                 }
                 for k, name in enumerate(self.class_names)
             },
@@ -133,6 +142,7 @@ class Bedload:
                 shields_number=self.shields,
                 shields_source=self.shields_source,
                 einstein_number=self.einstein,
+                einstein_number_from=self.einstein_rate,
                 meyer_peter_muller=float(meyer_peter_muller(self.shields)),
                 wong_parker=float(wong_parker(self.shields)),
                 ratio_to_wong_parker=_ratio(self.einstein, float(wong_parker(self.shields))),
@@ -186,25 +196,47 @@ def section_crossings(
     section_x: float,
     width: float,
     bin_edges: FloatArray,
+    period: float | None = None,
 ) -> FloatArray:
     """Net bedload through x = ``section_x`` per bin and class, (B, C) m2/s.
 
-    ``x`` is (T, N): the centre-of-mass x of every body at every frame. A crossing between
-    frames k and k + 1 is dated by linear interpolation and counts +V (downstream) or -V.
+    ``x`` is (T, N): the centre-of-mass x of every body at every frame (unwrapped). A crossing
+    between frames k and k + 1 is dated by linear interpolation and counts +V (downstream) or -V;
+    with ``period`` L (m) the images x_c + k L count too, so a grain that laps the flume counts
+    once per lap.
     """
     cls = np.asarray(class_index, dtype=np.int64)
     rates = np.zeros((len(bin_edges) - 1, n_classes))
-    side = x >= section_x
-    change = side[1:] != side[:-1]
+    if period is None:
+        side = (x >= section_x).astype(np.int64)
+    else:
+        side = np.floor((x - section_x) / period).astype(np.int64)
+    jumps = side[1:] - side[:-1]
     dt = np.diff(bin_edges)
-    for k, body in zip(*np.nonzero(change), strict=True):
+    for k, body in zip(*np.nonzero(jumps), strict=True):
         x0, x1 = x[k, body], x[k + 1, body]
-        frac = (section_x - x0) / (x1 - x0) if x1 != x0 else 0.5
-        t_cross = times[k] + frac * (times[k + 1] - times[k])
-        j = np.searchsorted(bin_edges, t_cross, side="right") - 1
-        if 0 <= j < len(dt):
-            rates[j, cls[body]] += np.sign(x1 - x0) * volume[body] / (dt[j] * width)
+        n = int(jumps[k, body])
+        for m in range(abs(n)):
+            # the image crossed: the m-th one past the start, in the direction of motion
+            image = section_x + (0.0 if period is None else period * (side[k, body] + (m + 1 if n > 0 else -m)))
+            frac = (image - x0) / (x1 - x0) if x1 != x0 else 0.5
+            t_cross = times[k] + frac * (times[k + 1] - times[k])
+            j = np.searchsorted(bin_edges, t_cross, side="right") - 1
+            if 0 <= j < len(dt):
+                rates[j, cls[body]] += np.sign(n) * volume[body] / (dt[j] * width)
     return rates
+
+
+def flume_mean_flux(
+    velocity_x: FloatArray, volume: FloatArray, class_index: npt.ArrayLike, n_classes: int, *, area: float
+) -> FloatArray:
+    """Per frame and class, sum_i V_i u_x,i / (L W) (m2/s): (T, C) from velocities (T, N)."""
+    cls = np.asarray(class_index, dtype=np.int64)
+    out = np.zeros((velocity_x.shape[0], n_classes))
+    for k in range(n_classes):
+        sel = cls == k
+        out[:, k] = (velocity_x[:, sel] * volume[sel]).sum(axis=1) / area
+    return out
 
 
 def _bins(t0: float, t1: float, bin_width: float | None) -> FloatArray:
@@ -241,8 +273,21 @@ def bedload_of_run(
     )
     sx = float(0.5 * (lower[0] + upper[0])) if section_x is None else float(section_x)
     section = section_crossings(
-        times[frames], pos[frames][:, :, 0], volume, cls, len(names), section_x=sx, width=width, bin_edges=edges
+        times[frames],
+        pos[frames][:, :, 0],
+        volume,
+        cls,
+        len(names),
+        section_x=sx,
+        width=width,
+        bin_edges=edges,
+        period=run.x_period,
     )
+    exit_time_w = run.body("exit_time")
+    inside = ~(np.isfinite(exit_time_w)[None, :] & (exit_time_w[None, :] <= times[frames][:, None] + 1e-12))
+    u_x = np.where(inside, run.body("velocity")[frames][:, :, 0], 0.0)
+    area = float((upper[0] - lower[0]) * width)
+    flume = flume_mean_flux(u_x, volume, cls, len(names), area=area).mean(axis=0) if len(frames) else None
     span = edges[-1] - edges[0]
     frac = np.diff(edges)[:, None] / span
     result = Bedload(
@@ -257,6 +302,7 @@ def bedload_of_run(
         outlet_series=outlet,
         section_series=section,
         mean_diameter=float(np.sum(volume * d) / np.sum(volume)),
+        flume_rate=flume,
     )
     rho_s = float(np.sum(run.grain_density * volume) / np.sum(volume))
     rho = run.water[0]
@@ -265,7 +311,9 @@ def bedload_of_run(
         g = float(np.linalg.norm(run.gravity))
         result.shields = shields_number(tau, rho_s, rho, g, result.mean_diameter)
         result.shields_source = tau_source
-        result.einstein = einstein_number(result.outlet_total, rho_s / rho, g, result.mean_diameter)
+        rate = result.outlet_total if run.x_period is None else result.section_total
+        result.einstein = einstein_number(rate, rho_s / rho, g, result.mean_diameter)
+        result.einstein_rate = "outlet" if run.x_period is None else "cross-section (periodic flume: no outlet)"
     return result
 
 

@@ -185,6 +185,15 @@ class RunData:
         return pos.min(axis=(0, 1)), pos.max(axis=(0, 1))
 
     @property
+    def x_period(self) -> float | None:
+        """m, the box length when x is periodic (positions are then unwrapped), else None."""
+        bnd = getattr(self.case, "boundaries", None)
+        if bnd is None or getattr(bnd.x_min, "type", "") != "periodic":
+            return None
+        lower, upper = self.domain_bounds
+        return float(upper[0] - lower[0])
+
+    @property
     def floor(self) -> float:
         """Top of the fixed bed (m): the flume floor the analyses measure from."""
         if self.case is None:

@@ -9,7 +9,9 @@ import numpy as np
 from coupler.results import BodiesMeta, FluidMeta, ResultsWriter
 
 
-def case_text(upper=(1.0, 0.3, 0.3), classes=(("D40", 0.04), ("D90", 0.09)), fluid: bool = False, cell=0.01) -> str:
+def case_text(
+    upper=(1.0, 0.3, 0.3), classes=(("D40", 0.04), ("D90", 0.09)), fluid: bool = False, cell=0.01, periodic_x=False
+) -> str:
     """A small valid case (explicit placement: one body of the first class, the run's bodies are the writer's)."""
     lines = [
         'name = "constructed"',
@@ -20,6 +22,8 @@ def case_text(upper=(1.0, 0.3, 0.3), classes=(("D40", 0.04), ("D90", 0.09)), flu
     ]
     if fluid:
         lines += ["[fluid]", "free_surface = true", f"water_depth = {0.8 * upper[2]}"]
+    if periodic_x:
+        lines += ["[boundaries]", 'x_min = { type = "periodic" }', 'x_max = { type = "periodic" }']
     lines += ["[grains]", "density = 2650.0", 'placement = "explicit"']
     for name, d in classes:
         lines += ["[[grains.classes]]", f'name = "{name}"', f"diameter = {d}", 'shape = "sphere"']
@@ -48,6 +52,7 @@ def write_run(
     upper=(1.0, 0.3, 0.3),
     classes=None,
     summary: dict | None = None,
+    periodic_x: bool = False,
 ) -> Path:
     """Write ``folder/results.h5``: body series (T, N, k), per-frame contacts, fluid snapshots (one per frame)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -63,7 +68,7 @@ def write_run(
     if fluid is not None:
         x, y, z = coords
         fmeta = FluidMeta(np.asarray(x), np.asarray(y), np.asarray(z), tuple(fluid))
-    text = case_text(upper, classes, fluid is not None)
+    text = case_text(upper, classes, fluid is not None, periodic_x=periodic_x)
     with ResultsWriter(
         folder / "results.h5",
         backend="native",

@@ -92,6 +92,34 @@ def test_cross_section_counts_net_crossings(tmp_path):
     assert res.section_rate[0] == pytest.approx(2 * v / 0.3, rel=1e-12)
 
 
+def test_periodic_flume_counts_every_lap_and_the_flume_mean_flux(tmp_path):
+    # one D50 grain at 1.3 m/s in a periodic flume of 1 m for 3 s (x unwrapped): it passes x = 0.5
+    # (and its images 1.5, 2.5, 3.5) at t = 0.3, 1.077, 1.846, 2.615 s; a second grain stands still
+    times = np.linspace(0.0, 3.0, 301)
+    pos = np.zeros((len(times), 2, 3))
+    pos[:, :, 1:] = 0.15
+    pos[:, 0, 0] = 0.11 + 1.3 * times
+    pos[:, 1, 0] = 0.7
+    vel = np.zeros_like(pos)
+    vel[:, 0, 0] = 1.3
+    run = write_run(
+        tmp_path / "run",
+        times=times,
+        diameter=[0.05, 0.05],
+        class_index=[0, 0],
+        class_names=["D50"],
+        series={"position": pos, "velocity": vel},
+        periodic_x=True,
+    )
+    with open_run(run) as r:
+        assert r.x_period == pytest.approx(1.0)
+        res = bedload.bedload_of_run(r, section_x=0.5, bin_width=1.0)
+    v = np.pi * 0.05**3 / 6
+    assert res.section_rate[0] == pytest.approx(4 * v / (3.0 * 0.3), rel=1e-12)
+    np.testing.assert_allclose(res.section_series[:, 0], np.array([1, 2, 1]) * v / (1.0 * 0.3), rtol=1e-12)
+    assert res.flume_rate[0] == pytest.approx(v * 1.3 / (1.0 * 0.3), rel=1e-12)
+
+
 def test_transport_curves():
     assert bedload.wong_parker(0.1) == pytest.approx(3.97 * 0.0505**1.5, rel=1e-14)
     assert bedload.meyer_peter_muller(0.1) == pytest.approx(8.0 * 0.053**1.5, rel=1e-14)
