@@ -1,0 +1,151 @@
+"""Steady bedload of the native gravel flume against Wong & Parker (2006).
+
+The shipped gravel flume (``cases/gravel_flume.toml``: the five thesis classes, 40-120 mm,
+mass fractions 0.2 each, on a fixed rough base) made **periodic in x** with the bed slope as a
+tilted gravity, g = 9.81 (sin b, 0, -cos b), tan b = S: the water and the grains that leave
+downstream come back upstream, so the transport can become steady without a sediment feed.
+After a spin-up the script averages over the window [spin-up, end]:
+
+- q_s: the flume-mean grain volume flux sum V_i u_x,i / (L W) (all grains, every frame of the
+  window; :func:`coupler.analysis.bedload.flume_mean_flux`), and for comparison the net count
+  through the mid-length section (every lap counts);
+- theta = tau / ((rho_s - rho) g D_m), D_m the volume-weighted mean diameter of the grains,
+  tau = rho g h S the depth-slope product (h = mean water surface minus the mean elevation of
+  the grain surface seen from above; the surface is the hydrostatic one from the pressure when
+  alpha_water is not stored); the Eq. (6.1) stress is printed beside it;
+- q* = q_s / sqrt((s - 1) g D_m^3) and its ratio to Wong & Parker's 3.97 (theta - 0.0495)^1.5.
+
+Last line: ``RESULT bedload_over_wong_parker=<ratio>`` (goal: within a factor 2, 0.5-2).
+Long: run it under the CPU lock. ``--reuse`` recomputes the numbers of an existing run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from coupler.analysis import Window, bed_stress, bedload, open_run, surface_size  # noqa: E402
+from coupler.analysis.report import depth_slope_stress  # noqa: E402
+
+
+def overrides(args: argparse.Namespace) -> list[str]:
+    beta = math.atan(args.slope)
+    g = 9.81
+    length, width = args.length, 0.3
+    height = args.height
+    return [
+        'boundaries.x_min={type="periodic"}',
+        'boundaries.x_max={type="periodic"}',
+        f"domain.cell_size={args.cell}",
+        f"domain.upper=[{length}, {width}, {height}]",
+        f"domain.gravity=[{g * math.sin(beta):.6f}, 0.0, {-g * math.cos(beta):.6f}]",
+        f"grains.region.upper=[{length}, {width}, {height - args.cell}]",
+        f"grains.packing_height={args.packing}",
+        f"fluid.water_depth={args.depth}",
+        f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
+        f"contact.normal_stiffness={args.stiffness}",
+        f"time.end={args.time}",
+        f"output.interval={args.interval}",
+        "output.vtk=false",
+        'output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]',
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
+    p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
+    p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
+    p.add_argument("--slope", type=float, default=0.07, help="bed slope S = tan b")
+    p.add_argument("--depth", type=float, default=0.27, help="initial water depth above the box floor (m)")
+    p.add_argument("--packing", type=float, default=0.09, help="grains.packing_height (m)")
+    p.add_argument("--velocity", type=float, default=2.0, help="initial water velocity (m/s)")
+    p.add_argument("--stiffness", type=float, default=2.0e4, help="contact.normal_stiffness (N/m)")
+    p.add_argument("--time", type=float, default=8.0, help="simulated time (s)")
+    p.add_argument("--spinup", type=float, default=3.0, help="start of the averaging window (s)")
+    p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
+    p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
+    p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
+    args = p.parse_args(argv)
+
+    sets = overrides(args)
+    wall = None
+    if not args.reuse:
+        from coupler.case import load_case
+        from coupler.runner import run_case
+
+        case = load_case(ROOT / "cases" / "gravel_flume.toml", overrides=sets)
+        print("case: cases/gravel_flume.toml --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
+        t0 = time.perf_counter()
+        run_case(case, args.out, force=True)
+        wall = time.perf_counter() - t0
+    window = Window(args.spinup, None)
+    with open_run(args.out) as run:
+        wall = wall if wall is not None else float(run.summary.get("wall_time_s", float("nan")))
+        t_end = float(run.time[-1])
+        frames = run.frames(window)
+        raster = surface_size.raster_of_run(run, int(frames[-1]))
+        bed_z = float(raster.height.mean())
+        tau_ds, info = depth_slope_stress(run, window, bed_z)
+        stress = bed_stress.bed_stress_of_run(run, window)
+        load = bedload.bedload_of_run(run, window, section_x=0.5 * args.length, tau=tau_ds, tau_source="depth-slope")
+        g = float(np.linalg.norm(run.gravity))
+        rho = run.water[0]
+        s = load.density_ratio
+        d_m = load.mean_diameter
+        rho_s = s * rho
+        theta = bedload.shields_number(tau_ds, rho_s, rho, g, d_m)
+        theta_61 = bedload.shields_number(stress.mean, rho_s, rho, g, d_m)
+        q_flume = float(load.flume_rate.sum())
+        q_section = load.section_total
+        q_star = bedload.einstein_number(q_flume, s, g, d_m)
+        q_star_section = bedload.einstein_number(q_section, s, g, d_m)
+        wp = float(bedload.wong_parker(theta))
+        mpm = float(bedload.meyer_peter_muller(theta))
+        n_exit = int(np.sum(np.isfinite(run.body("exit_time"))))
+        speed = np.linalg.norm(run.body("velocity")[frames], axis=2)
+        print(
+            f"simulated {t_end:.3g} s, wall {wall:.1f} s, cost {wall / t_end:.1f} wall s per simulated s; "
+            f"steps {run.summary.get('steps')}, grains {run.n_bodies} (exited {n_exit})"
+        )
+        print(
+            f"window {args.spinup:g}-{t_end:.3g} s ({len(frames)} frames); grid {args.cell} m, flume "
+            f"{args.length} x 0.3 m periodic, slope {args.slope}"
+        )
+        print(
+            f"D_m {d_m * 1e3:.1f} mm, s {s:.3f}, depth h {info['depth_m']:.4f} m (surface: {info['surface_source']}), "
+            f"water-surface slope {info['surface_slope']:.4g}, bed slope {info['bed_slope_from_gravity']:.4g}"
+        )
+        print(f"moving grains (> 0.3 m/s) per frame: mean {np.mean(np.sum(speed > 0.3, axis=1)):.1f} of {run.n_bodies}")
+        print("| quantity | value |")
+        print("|---|---|")
+        for name, value in (
+            ("tau depth-slope (Pa)", tau_ds),
+            ("tau Eq. (6.1), interior mean (Pa)", stress.mean),
+            ("theta (depth-slope)", theta),
+            ("theta (Eq. (6.1))", theta_61),
+            ("q_s flume mean (m2/s)", q_flume),
+            ("q_s mid-section count (m2/s)", q_section),
+            ("q* (flume mean)", q_star),
+            ("q* (section count)", q_star_section),
+            ("q* Wong & Parker at theta", wp),
+            ("q* Meyer-Peter & Müller at theta", mpm),
+            ("q* / Wong & Parker (section count)", q_star_section / wp if wp > 0 else float("nan")),
+        ):
+            print(f"| {name} | {value:.4g} |")
+        ratio = q_star / wp if wp > 0 else float("inf")
+        print(f"theta={theta:.4f} q*={q_star:.4g} q*_WP={wp:.4g}")
+    print(f"RESULT bedload_over_wong_parker={ratio:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
