@@ -87,10 +87,12 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         run_case(case, args.out, force=True)
         wall = time.perf_counter() - t0
-    window = Window(args.spinup, None)
     with open_run(args.out) as run:
         wall = wall if wall is not None else float(run.summary.get("wall_time_s", float("nan")))
         t_end = float(run.time[-1])
+        # the last frame is left out: the step that lands on time.end is shortened, and the pressure of
+        # that snapshot was seen at +-4e5 Pa (P ~ phi / dt)
+        window = Window(args.spinup, float(run.time[-2]) if run.reader.n_frames > 2 else None)
         frames = run.frames(window)
         raster = surface_size.raster_of_run(run, int(frames[-1]))
         bed_z = float(raster.height.mean())

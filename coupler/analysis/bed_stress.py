@@ -114,12 +114,14 @@ def water_surface(z: FloatArray, alpha_water: FloatArray, z_lower: float) -> Flo
 
 def hydrostatic_surface(z: FloatArray, pressure: FloatArray, density: float, g: float) -> FloatArray:
     """Water-surface elevation (m) per column from the gauge pressure: z_k + P_k / (rho g) at the highest
-    cell k whose pressure exceeds half a cell of water (exact for a hydrostatic column, P = 0 at the surface)."""
+    cell k whose pressure exceeds half a cell of water (exact for a hydrostatic column, P = 0 at the
+    surface), at most the top of the box."""
     dz = _spacing(z)
+    top = float(np.asarray(z)[-1]) + 0.5 * dz
     above = pressure > 0.5 * density * g * dz
     k = np.where(above.any(axis=-1), pressure.shape[-1] - 1 - np.argmax(above[..., ::-1], axis=-1), 0)
     p_k = np.take_along_axis(pressure, k[..., None], axis=-1)[..., 0]
-    return np.asarray(z)[k] + np.clip(p_k, 0.0, None) / (density * g)
+    return np.minimum(np.asarray(z)[k] + np.clip(p_k, 0.0, None) / (density * g), top)
 
 
 def surface_of_snapshot(run: RunData, snapshot: int) -> tuple[FloatArray, str]:

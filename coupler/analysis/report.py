@@ -59,7 +59,8 @@ def depth_slope_stress(run: RunData, window: Window, bed_elevation: float) -> tu
     """tau = rho g h S (Pa) from the mean depth h and the slope S of the water surface plus the bed tilt.
 
     S = -dz_s/dx (straight-line fit of the cross-stream and time mean surface over the middle 80 %
-    of the flume) + g_x/|g| (a tilted gravity is a bed slope).
+    of the flume; zero in a flume periodic in x, whose surface is periodic) + g_x/|g| (a tilted
+    gravity is a bed slope).
     """
     x, _y, _z = run.coordinates
     snaps = run.fluid_snapshots(window)
@@ -69,7 +70,7 @@ def depth_slope_stress(run: RunData, window: Window, bed_elevation: float) -> tu
     surf = np.mean([sf.mean(axis=1) for sf, _ in surfaces], axis=0)
     n = len(x)
     sel = slice(int(0.1 * n), max(int(0.1 * n) + 2, int(math.ceil(0.9 * n))))
-    slope = -float(np.polyfit(x[sel], surf[sel], 1)[0]) if n >= 2 else 0.0
+    slope = -float(np.polyfit(x[sel], surf[sel], 1)[0]) if n >= 2 and run.x_period is None else 0.0
     g = run.gravity
     gnorm = float(np.linalg.norm(g))
     s_total = slope + float(g[0]) / gnorm

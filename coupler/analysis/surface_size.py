@@ -140,7 +140,9 @@ def grain_spheres(run: RunData, frame: int) -> tuple[FloatArray, FloatArray, npt
     """Sphere centres (S, 3), radii (S,) and body ids (S,) of the grains inside the domain at a frame.
 
     The clump shapes are the case's grain templates (``coupler.grains.grain_templates``) placed by
-    the stored pose; without a readable case each grain is its equivalent sphere.
+    the stored pose; without a readable case each grain is its equivalent sphere. In a flume
+    periodic in x the unwrapped positions are folded into the box (spheres cut by an end are
+    repeated at the other end).
     """
     pos = run.body("position")[frame]
     quat = run.body("quaternion")[frame]
@@ -170,7 +172,20 @@ def grain_spheres(run: RunData, frame: int) -> tuple[FloatArray, FloatArray, npt
             bodies.append(np.array([b]))
     if not centres:
         return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64)
-    return np.concatenate(centres), np.concatenate(radii), np.concatenate(bodies).astype(np.int64)
+    c, r, b = np.concatenate(centres), np.concatenate(radii), np.concatenate(bodies).astype(np.int64)
+    period = run.x_period
+    if period is not None:
+        # positions are unwrapped: fold them into the box, and repeat the spheres cut by an end
+        lo = float(run.domain_bounds[0][0])
+        c[:, 0] = lo + np.mod(c[:, 0] - lo, period)
+        near_lo = c[:, 0] - r < lo
+        near_hi = c[:, 0] + r > lo + period
+        shift = np.zeros(3)
+        shift[0] = period
+        c = np.concatenate([c, c[near_lo] + shift, c[near_hi] - shift])
+        r = np.concatenate([r, r[near_lo], r[near_hi]])
+        b = np.concatenate([b, b[near_lo], b[near_hi]])
+    return c, r, b
 
 
 def raster_of_run(run: RunData, frame: int, pixel: float | None = None) -> SurfaceRaster:
