@@ -25,15 +25,31 @@ LARGE_DIAMETER = 0.09
 
 
 def clusters_of_frame(
-    diameter: FloatArray, position: FloatArray, body_pair: npt.ArrayLike, large: float = LARGE_DIAMETER
+    diameter: FloatArray,
+    position: FloatArray,
+    body_pair: npt.ArrayLike,
+    large: float = LARGE_DIAMETER,
+    period: tuple[float, float] | None = None,
 ) -> tuple[list[npt.NDArray[np.int64]], FloatArray]:
-    """Clusters of one frame (member lists) and their centres (K, 3)."""
+    """Clusters of one frame (member lists) and their centres (K, 3).
+
+    ``period`` = (x_lower, length) for a flume periodic in x: members are taken at the nearest image
+    of the first one and the centre is folded into the box.
+    """
     pairs, _ = pair_forces(body_pair, np.zeros((len(np.asarray(body_pair).reshape(-1, 2)), 3)))
     big = diameter >= large - 1e-9
     links = pairs[big[pairs[:, 0]] & big[pairs[:, 1]]] if len(pairs) else pairs
     groups = connected_groups(len(diameter), links)
-    centres = np.array([position[g].mean(axis=0) for g in groups]) if groups else np.zeros((0, 3))
-    return groups, centres
+    centres = []
+    for g in groups:
+        p = np.array(position[g], dtype=np.float64)
+        if period is not None:
+            p[:, 0] -= period[1] * np.round((p[:, 0] - p[0, 0]) / period[1])
+        c = p.mean(axis=0)
+        if period is not None:
+            c[0] = period[0] + np.mod(c[0] - period[0], period[1])
+        centres.append(c)
+    return groups, np.array(centres) if centres else np.zeros((0, 3))
 
 
 @dataclass
@@ -67,12 +83,13 @@ def clusters_of_run(run: RunData, window: Window = WHOLE_RUN) -> Clusters:
     pos = run.body("position")
     frames = run.frames(window)
     n_large = int(np.sum(d >= LARGE_DIAMETER - 1e-9))
+    period = None if run.x_period is None else (float(run.domain_bounds[0][0]), run.x_period)
     out = Clusters(
         run.time[frames], *(np.zeros(len(frames), t) for t in (np.int64, float, np.int64, float)), [], [], n_large
     )
     for k, f in enumerate(frames):
         pair, _, _ = run.contacts(int(f))
-        groups, centres = clusters_of_frame(d, pos[f], pair)
+        groups, centres = clusters_of_frame(d, pos[f], pair, period=period)
         out.count[k] = len(groups)
         sizes = [len(g) for g in groups]
         out.mean_size[k] = float(np.mean(sizes)) if sizes else np.nan

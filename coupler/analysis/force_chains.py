@@ -19,7 +19,15 @@ import numpy.typing as npt
 
 from coupler.analysis.run import RunData
 
-__all__ = ["ForceChains", "pair_forces", "force_chains", "force_chains_of_run", "connected_groups", "render_chains"]
+__all__ = [
+    "ForceChains",
+    "pair_forces",
+    "force_chains",
+    "force_chains_of_run",
+    "connected_groups",
+    "render_chains",
+    "link_vectors",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -101,15 +109,29 @@ class ForceChains:
         }
 
 
+def link_vectors(position: FloatArray, links: npt.NDArray[np.int64], period: float | None = None) -> FloatArray:
+    """Centre-to-centre vectors (L, 3) of linked grains; the nearest image in x when x is periodic."""
+    seg = position[links[:, 1]] - position[links[:, 0]] if len(links) else np.zeros((0, 3))
+    if period is not None and len(seg):
+        seg[:, 0] -= period * np.round(seg[:, 0] / period)
+    return seg
+
+
 def force_chains(
-    n_bodies: int, position: FloatArray, body_pair: npt.ArrayLike, force: npt.ArrayLike, time: float = 0.0
+    n_bodies: int,
+    position: FloatArray,
+    body_pair: npt.ArrayLike,
+    force: npt.ArrayLike,
+    time: float = 0.0,
+    period: float | None = None,
 ) -> ForceChains:
-    """Force chains of one frame (see the module docstring); ``position`` (N, 3) the centres of mass."""
+    """Force chains of one frame (see the module docstring); ``position`` (N, 3) the centres of mass,
+    ``period`` (m) the box length when x is periodic (links then join the nearest images)."""
     pairs, total = pair_forces(body_pair, force)
     mag = np.linalg.norm(total, axis=1)
     chain = mag > mag.mean() if len(mag) else np.zeros(0, bool)
     links = pairs[chain]
-    seg = position[links[:, 1]] - position[links[:, 0]] if len(links) else np.zeros((0, 3))
+    seg = link_vectors(position, links, period)
     length = np.linalg.norm(seg, axis=1)
     angle = np.degrees(np.arcsin(np.clip(np.abs(seg[:, 2]) / np.where(length > 0, length, 1.0), 0.0, 1.0)))
     return ForceChains(float(time), pairs, mag, chain, connected_groups(n_bodies, links), angle)
@@ -117,13 +139,28 @@ def force_chains(
 
 def force_chains_of_run(run: RunData, frame: int) -> ForceChains:
     pair, force, _point = run.contacts(frame)
-    return force_chains(run.n_bodies, run.body("position")[frame], pair, force, float(run.time[frame]))
+    return force_chains(
+        run.n_bodies, run.body("position")[frame], pair, force, float(run.time[frame]), period=run.x_period
+    )
 
 
-def render_chains(result: ForceChains, position: FloatArray, diameter: FloatArray, alive=None, size=(900, 600)):
-    """PNG bytes of a 3-D view: grains as translucent spheres, chain links as tubes of radius ~ force."""
+def render_chains(
+    result: ForceChains,
+    position: FloatArray,
+    diameter: FloatArray,
+    alive=None,
+    size=(900, 600),
+    period: tuple[float, float] | None = None,
+):
+    """PNG bytes of a 3-D view: grains as translucent spheres, chain links as tubes of radius ~ force.
+
+    ``period`` = (x_lower, length) folds the grains of a periodic flume into the box.
+    """
     import pyvista as pv
 
+    position = np.array(position, dtype=np.float64)
+    if period is not None:
+        position[:, 0] = period[0] + np.mod(position[:, 0] - period[0], period[1])
     pv.OFF_SCREEN = True
     plotter = pv.Plotter(off_screen=True, window_size=list(size))
     plotter.set_background("white")
@@ -139,8 +176,9 @@ def render_chains(result: ForceChains, position: FloatArray, diameter: FloatArra
     if len(links):
         mags = result.magnitude[result.chain]
         r_max = 0.25 * float(np.min(diameter))
-        for (i, j), m in zip(links, mags, strict=True):
-            line = pv.Line(position[i], position[j])
+        seg = link_vectors(position, links, None if period is None else period[1])
+        for (i, _j), m, d in zip(links, mags, seg, strict=True):
+            line = pv.Line(position[i], position[i] + d)
             plotter.add_mesh(line.tube(radius=max(1e-4, r_max * m / mags.max())), color="tab:cyan")
     lo = position[alive].min(axis=0) if alive.any() else np.zeros(3)
     hi = position[alive].max(axis=0) if alive.any() else np.ones(3)

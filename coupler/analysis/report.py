@@ -215,7 +215,9 @@ def _build(run: RunData, window: Window) -> Report:
         series = []
         for f in candidates:
             pair, force, _ = run.contacts(f)
-            r = force_chains.force_chains(run.n_bodies, run.body("position")[f], pair, force, float(run.time[f]))
+            r = force_chains.force_chains(
+                run.n_bodies, run.body("position")[f], pair, force, float(run.time[f]), period=run.x_period
+            )
             series.append((r.time, int(r.chain.sum()), len(r.groups)))
         nums["series"] = {
             "times_s": [s[0] for s in series],
@@ -225,7 +227,8 @@ def _build(run: RunData, window: Window) -> Report:
         report.numbers["force_chains"] = nums
         exit_time = run.body("exit_time")
         alive = ~(np.isfinite(exit_time) & (exit_time <= run.time[best] + 1e-12))
-        png = force_chains.render_chains(res, run.body("position")[best], run.body("diameter"), alive)
+        period = None if run.x_period is None else (float(lower[0]), run.x_period)
+        png = force_chains.render_chains(res, run.body("position")[best], run.body("diameter"), alive, period=period)
         report.figures.setdefault("force_chains", []).append(("3-D render (pyvista)", png))
 
     def chains_reason() -> str | None:

@@ -80,6 +80,7 @@ def trajectories(
     floor: float = 0.0,
     threshold: float = MOVING_SPEED,
     window: tuple[float, float] = (0.0, 0.0),
+    period: tuple[float, float] | None = None,
 ) -> Trajectories:
     """Paths of the grains faster than ``threshold``, by class.
 
@@ -93,6 +94,9 @@ def trajectories(
         m, elevation the heights are measured from (top of the fixed bed).
     threshold : float
         m/s, the moving threshold (0.3 m/s in the thesis).
+    period : (x_lower, length) or None
+        For a flume periodic in x: the unwrapped paths are folded into the box and cut where they
+        wrap (the heights and speeds do not depend on it).
     """
     cls = np.asarray(class_index, dtype=np.int64)
     speed = np.linalg.norm(velocity, axis=2)
@@ -100,7 +104,16 @@ def trajectories(
     segments: list[tuple[int, int, FloatArray]] = []
     for body in range(position.shape[1]):
         for a, b in moving_segments(moving[:, body]):
-            segments.append((body, int(cls[body]), position[a:b, body].copy()))
+            path = position[a:b, body].copy()
+            if period is None:
+                segments.append((body, int(cls[body]), path))
+                continue
+            lo, length = period
+            lap = np.floor((path[:, 0] - lo) / length)
+            path[:, 0] -= lap * length
+            cuts = np.flatnonzero(np.diff(lap)) + 1
+            for piece in np.split(path, cuts):
+                segments.append((body, int(cls[body]), piece))
     n_cls = len(class_names)
     count = np.zeros(n_cls, dtype=np.int64)
     height = np.full(n_cls, np.nan)
@@ -124,6 +137,7 @@ def trajectories_of_run(run: RunData, window: Window = WHOLE_RUN) -> Trajectorie
         run.class_names,
         floor=run.floor,
         window=window.bounds(run.time),
+        period=None if run.x_period is None else (float(run.domain_bounds[0][0]), run.x_period),
     )
 
 

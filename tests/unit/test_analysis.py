@@ -370,3 +370,28 @@ def test_log_law_field_gives_back_kappa_and_ks(tmp_path):
     with open_run(run) as r:
         wrong = vp.velocity_profile_of_run(r, u_star=u_star, surface_size=3 * k_s, bed=0.02)
     assert wrong.law.rms_relative_error > 0.02
+
+
+def test_periodic_flume_links_and_clusters_use_the_nearest_image(tmp_path):
+    # two D90 grains in contact across the ends of a 1 m periodic flume; the second has lapped once
+    # (1.95 is 0.95 folded: 0.07 m behind and 0.07 m above); a D40 grain touches grain 0 lightly
+    pos = np.array([[[0.02, 0.15, 0.10], [1.95, 0.15, 0.10 + 0.07], [0.08, 0.15, 0.08]]])
+    pair = np.array([[0, 1], [0, 1], [2, 0]])
+    force = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    run = write_run(
+        tmp_path / "run",
+        times=[0.0],
+        diameter=[0.09, 0.09, 0.04],
+        class_index=[0, 0, 1],
+        class_names=["D90", "D40"],
+        series={"position": pos},
+        contacts=[(pair, force, np.zeros((3, 3)))],
+        periodic_x=True,
+    )
+    with open_run(run) as r:
+        chains = force_chains.force_chains_of_run(r, 0)
+        groups = clusters.clusters_of_run(r)
+    # link vector: (0.95 - 1.02, 0, 0.07) -> 45 deg to the bed, not the 1.93 m of the unwrapped positions
+    np.testing.assert_allclose(chains.link_angle, [45.0], atol=1e-9)
+    assert groups.count.tolist() == [1]
+    np.testing.assert_allclose(groups.centres[0][0], [0.985, 0.15, 0.135], atol=1e-12)
