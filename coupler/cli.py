@@ -227,10 +227,11 @@ def _run(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from coupler.analysis import Window
-    from coupler.analysis.report import write_report
+    from coupler.analysis.report import ANALYSES, write_report
 
     html_path, json_path, report = write_report(args.run_dir, args.out, Window(args.t_from, args.t_to))
-    print(f"{html_path}: {len(report.numbers) - 1} analyses; numbers in {json_path}")
+    done = [key for key, _title, _figures in ANALYSES if key in report.numbers]
+    print(f"{html_path}: {len(done)} analyses ({', '.join(done)}); numbers in {json_path}")
     for key, why in report.skipped.items():
         print(f"  skipped {key}: {why}")
     for key, why in report.failed.items():

@@ -156,6 +156,19 @@ def _build(run: RunData, window: Window) -> Report:
         res = bed_stress.bed_stress_of_run(run, window)
         results["stress"] = res
         nums = res.numbers()
+        # the same force from the engine's own per-grain fluid force (its force model), per bed area
+        lo_b, hi_b = run.domain_bounds
+        area = float((hi_b[0] - lo_b[0]) * (hi_b[1] - lo_b[1]))
+        fr = run.frames(window)
+        exit_time = run.body("exit_time")
+        inside = ~(np.isfinite(exit_time)[None, :] & (exit_time[None, :] <= run.time[fr][:, None] + 1e-12))
+        fx = np.where(inside, run.body("fluid_force")[fr][:, :, 0], 0.0).sum(axis=1)
+        vol = np.pi * run.body("diameter") ** 3 / 6.0
+        buoyancy_x = -run.water[0] * float(run.gravity[0]) * (inside * vol[None, :]).sum(axis=1)
+        nums["tau_from_grain_fluid_forces_Pa"] = float(np.mean(fx) / area) if len(fr) else None
+        nums["tau_from_grain_fluid_forces_without_buoyancy_Pa"] = (
+            float(np.mean(fx - buoyancy_x) / area) if len(fr) else None
+        )
         if not res.has_nu_t:
             nums["note"] = "nu_t not stored (output.fields): the viscous term uses the water's viscosity alone"
         report.numbers["bed_stress"] = nums
@@ -174,19 +187,29 @@ def _build(run: RunData, window: Window) -> Report:
 
     def do_bedload() -> None:
         tau, source = None, ""
+        tau_ds = None
         stress = results.get("stress")
-        if stress is not None:
-            tau, source = stress.mean, "Eq. (6.1) stress"
-        elif run.has_fluid and ("alpha_water" in run.fluid_fields or "pressure" in run.fluid_fields):
+        if run.has_fluid and ("alpha_water" in run.fluid_fields or "pressure" in run.fluid_fields):
             surf = results.get("surface")
             bed_z = float(surf[0].height.mean()) if surf else run.floor
-            tau, info = depth_slope_stress(run, window, bed_z)
-            source = "depth-slope product rho g h S"
-            report.numbers.setdefault("depth_slope", info)
+            tau_ds, info = depth_slope_stress(run, window, bed_z)
+            report.numbers["depth_slope"] = info
+        if stress is not None:
+            tau, source = stress.mean, "Eq. (6.1) stress"
+        elif tau_ds is not None:
+            tau, source = tau_ds, "depth-slope product rho g h S"
         res = bedload.bedload_of_run(run, window, tau=tau, tau_source=source)
         nums = res.numbers()
         if tau is None:
             nums["shields_note"] = "no fluid snapshots: theta and q* are not computed"
+        if tau_ds is not None and stress is not None:
+            # the other estimate beside it: theta and the Wong & Parker ratio from rho g h S
+            alt = bedload.bedload_of_run(run, window, tau=tau_ds, tau_source="depth-slope")
+            nums["depth_slope_alternative"] = {
+                "shields_number": alt.shields,
+                "einstein_number": alt.einstein,
+                "ratio_to_wong_parker": alt.numbers().get("ratio_to_wong_parker"),
+            }
         report.numbers["bedload"] = nums
         _fig(report, "bedload", "transport rate", bedload.plot_bedload(res))
         if res.shields is not None:
