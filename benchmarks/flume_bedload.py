@@ -53,6 +53,7 @@ def overrides(args: argparse.Namespace) -> list[str]:
         f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
         f"contact.normal_stiffness={args.stiffness}",
         f"time.end={args.time}",
+        f"time.cfl={args.cfl}",
         f"output.interval={args.interval}",
         "output.vtk=false",
         'output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]',
@@ -69,8 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--packing", type=float, default=0.09, help="grains.packing_height (m)")
     p.add_argument("--velocity", type=float, default=2.0, help="initial water velocity (m/s)")
     p.add_argument("--stiffness", type=float, default=2.0e4, help="contact.normal_stiffness (N/m)")
-    p.add_argument("--time", type=float, default=8.0, help="simulated time (s)")
-    p.add_argument("--spinup", type=float, default=3.0, help="start of the averaging window (s)")
+    p.add_argument("--time", type=float, default=10.0, help="simulated time (s)")
+    p.add_argument("--cfl", type=float, default=0.25, help="time.cfl (the shipped 0.4 blew up at t = 2.15 s here)")
+    p.add_argument("--spinup", type=float, default=4.0, help="start of the averaging window (s)")
     p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
     p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
@@ -90,9 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     with open_run(args.out) as run:
         wall = wall if wall is not None else float(run.summary.get("wall_time_s", float("nan")))
         t_end = float(run.time[-1])
-        # the last frame is left out: the step that lands on time.end is shortened, and the pressure of
-        # that snapshot was seen at +-4e5 Pa (P ~ phi / dt)
-        window = Window(args.spinup, float(run.time[-2]) if run.reader.n_frames > 2 else None)
+        window = Window(args.spinup, None)
         frames = run.frames(window)
         raster = surface_size.raster_of_run(run, int(frames[-1]))
         bed_z = float(raster.height.mean())

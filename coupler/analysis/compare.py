@@ -19,8 +19,8 @@ For each run B against the reference A:
 
 A difference is flagged when its relative value exceeds ``tolerance``. A measurement CSV has the
 columns ``t`` (s), ``quantity``, ``value`` and optionally ``uncertainty``; quantities are
-``body<N>.<x|y|z|vx|vy|vz|speed>``, ``front`` (dam-break front: the largest x whose bottom cell
-layer, averaged across y, holds alpha_water >= 0.5), ``bedload_volume`` (m2: outlet volume per
+``body<N>.<x|y|z|vx|vy|vz|speed>``, ``front`` (dam-break front: the downstream face of the last
+cell of the bottom layer whose alpha_water, averaged across y, exceeds 0.5), ``bedload_volume`` (m2: outlet volume per
 width up to t) and ``bedload_rate`` (m2/s: its slope over one frame interval either side of t).
 Each point gets its model value (linear in time), the error and the relative error; a point is
 flagged when the relative error exceeds the tolerance and, where an uncertainty is given, the
@@ -378,8 +378,9 @@ def _front(run: RunData) -> tuple[FloatArray, FloatArray]:
     fronts = []
     for s in range(len(run.fluid_time)):
         bottom = run.fluid("alpha_water", s)[:, :, 0].mean(axis=1)
-        wet = np.flatnonzero(bottom >= 0.5)
-        fronts.append(float(x[wet[-1]]) if len(wet) else float("nan"))
+        wet = np.flatnonzero(bottom > 0.5)
+        half = 0.5 * float(x[1] - x[0]) if len(x) > 1 else 0.0
+        fronts.append(float(x[wet[-1]] + half) if len(wet) else float(x[0] - half))
     return run.fluid_time, np.array(fronts)
 
 
