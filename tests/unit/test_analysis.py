@@ -395,3 +395,15 @@ def test_periodic_flume_links_and_clusters_use_the_nearest_image(tmp_path):
     np.testing.assert_allclose(chains.link_angle, [45.0], atol=1e-9)
     assert groups.count.tolist() == [1]
     np.testing.assert_allclose(groups.centres[0][0], [0.985, 0.15, 0.135], atol=1e-12)
+
+
+def test_water_surface_from_alpha_and_from_a_hydrostatic_pressure():
+    z = 0.01 * (np.arange(30) + 0.5)
+    h = 0.2137
+    p = np.clip(998.2 * 9.81 * (h - z), 0.0, None)[None, None, :] * np.ones((3, 2, 1))
+    np.testing.assert_allclose(bed_stress.hydrostatic_surface(z, p, 998.2, 9.81), h, rtol=1e-12)
+    alpha = np.clip((h - (z - 0.005)) / 0.01, 0.0, 1.0)[None, None, :] * np.ones((3, 2, 1))
+    np.testing.assert_allclose(bed_stress.water_surface(z, alpha, 0.0), h, rtol=1e-12)
+    # a pressure spike cannot put the surface above the box
+    p[0, 0, -1] = 1e7
+    assert bed_stress.hydrostatic_surface(z, p, 998.2, 9.81).max() <= 0.30 + 1e-12
