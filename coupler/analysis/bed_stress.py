@@ -170,10 +170,13 @@ class BedStress:
     y_range: tuple[float, float]
     water_density: float
     surface_source: str = ""
+    periodic: bool = False
 
     @property
     def interior(self) -> npt.NDArray[np.bool_]:
-        """The bins of the middle 80 % of the flume (the inlet and outlet 10 % left out)."""
+        """The bins of the middle 80 % of the flume (the inlet and outlet 10 % left out; all of a periodic one)."""
+        if self.periodic:
+            return np.ones(len(self.x), dtype=bool)
         lo, hi = self.x[0], self.x[-1]
         span = hi - lo
         return (self.x >= lo + 0.1 * span - 1e-12) & (self.x <= hi - 0.1 * span + 1e-12)
@@ -244,6 +247,7 @@ def bed_stress_of_run(
         y_range=yr,
         water_density=rho_w,
         surface_source=surface_source,
+        periodic=run.x_period is not None,
     )
 
 
