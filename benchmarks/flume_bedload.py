@@ -4,15 +4,18 @@ The shipped gravel flume (``cases/gravel_flume.toml``: the five thesis classes, 
 mass fractions 0.2 each, on a fixed rough base) made **periodic in x** with the bed slope as a
 tilted gravity, g = 9.81 (sin b, 0, -cos b), tan b = S: the water and the grains that leave
 downstream come back upstream, so the transport can become steady without a sediment feed.
+The free surface is replaced by a free-slip lid (the rigid-lid approximation, water to the top):
+with a free surface the tilted gravity also drives the air, which nothing holds in a periodic box
+(no pressure gradient along x can balance it), and the runs blew up at t = 0.75 and 2.15 s.
 After a spin-up the script averages over the window [spin-up, end]:
 
 - q_s: the flume-mean grain volume flux sum V_i u_x,i / (L W) (all grains, every frame of the
   window; :func:`coupler.analysis.bedload.flume_mean_flux`), and for comparison the net count
   through the mid-length section (every lap counts);
 - theta = tau / ((rho_s - rho) g D_m), D_m the volume-weighted mean diameter of the grains,
-  tau = rho g h S the depth-slope product (h = mean water surface minus the mean elevation of
-  the grain surface seen from above; the surface is the hydrostatic one from the pressure when
-  alpha_water is not stored); the Eq. (6.1) stress is printed beside it;
+  tau = rho g h S the depth-slope product (h = the lid minus the mean elevation of the grain
+  surface seen from above); the Eq. (6.1) stress and the grains' summed fluid force per bed area
+  are printed beside it;
 - q* = q_s / sqrt((s - 1) g D_m^3) and its ratio to Wong & Parker's 3.97 (theta - 0.0495)^1.5.
 
 Last line: ``RESULT bedload_over_wong_parker=<ratio>`` (goal: within a factor 2, 0.5-2).
@@ -44,19 +47,20 @@ def overrides(args: argparse.Namespace) -> list[str]:
     return [
         'boundaries.x_min={type="periodic"}',
         'boundaries.x_max={type="periodic"}',
+        'boundaries.z_max={type="free_slip"}',
+        "fluid.free_surface=false",
         f"domain.cell_size={args.cell}",
         f"domain.upper=[{length}, {width}, {height}]",
         f"domain.gravity=[{g * math.sin(beta):.6f}, 0.0, {-g * math.cos(beta):.6f}]",
         f"grains.region.upper=[{length}, {width}, {height - args.cell}]",
         f"grains.packing_height={args.packing}",
-        f"fluid.water_depth={args.depth}",
         f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
         f"contact.normal_stiffness={args.stiffness}",
         f"time.end={args.time}",
         f"time.cfl={args.cfl}",
         f"output.interval={args.interval}",
         "output.vtk=false",
-        'output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]',
+        'output.fields=["velocity", "pressure", "solid_fraction", "nu_t"]',
     ]
 
 
@@ -65,13 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
     p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
     p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
-    p.add_argument("--slope", type=float, default=0.07, help="bed slope S = tan b")
-    p.add_argument("--depth", type=float, default=0.27, help="initial water depth above the box floor (m)")
+    p.add_argument("--slope", type=float, default=0.02, help="bed slope S = tan b")
     p.add_argument("--packing", type=float, default=0.09, help="grains.packing_height (m)")
     p.add_argument("--velocity", type=float, default=2.0, help="initial water velocity (m/s)")
     p.add_argument("--stiffness", type=float, default=2.0e4, help="contact.normal_stiffness (N/m)")
     p.add_argument("--time", type=float, default=10.0, help="simulated time (s)")
-    p.add_argument("--cfl", type=float, default=0.25, help="time.cfl (the shipped 0.4 blew up at t = 2.15 s here)")
+    p.add_argument("--cfl", type=float, default=0.4, help="time.cfl")
     p.add_argument("--spinup", type=float, default=4.0, help="start of the averaging window (s)")
     p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
@@ -101,6 +104,11 @@ def main(argv: list[str] | None = None) -> int:
         load = bedload.bedload_of_run(run, window, section_x=0.5 * args.length, tau=tau_ds, tau_source="depth-slope")
         g = float(np.linalg.norm(run.gravity))
         rho = run.water[0]
+        area = args.length * 0.3
+        vol = np.pi * run.body("diameter") ** 3 / 6.0
+        fx = run.body("fluid_force")[frames][:, :, 0].sum(axis=1)
+        tau_grains = float(np.mean(fx)) / area
+        tau_drag = float(np.mean(fx + rho * float(run.gravity[0]) * vol.sum())) / area
         s = load.density_ratio
         d_m = load.mean_diameter
         rho_s = s * rho
@@ -131,7 +139,9 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|")
         for name, value in (
             ("tau depth-slope (Pa)", tau_ds),
-            ("tau Eq. (6.1), interior mean (Pa)", stress.mean),
+            ("tau Eq. (6.1), mean (Pa)", stress.mean),
+            ("tau = sum of the grains' fluid force x / bed area (Pa)", tau_grains),
+            ("same without the buoyancy's x part (Pa)", tau_drag),
             ("theta (depth-slope)", theta),
             ("theta (Eq. (6.1))", theta_61),
             ("q_s flume mean (m2/s)", q_flume),

@@ -127,12 +127,16 @@ def hydrostatic_surface(z: FloatArray, pressure: FloatArray, density: float, g: 
 def surface_of_snapshot(run: RunData, snapshot: int) -> tuple[FloatArray, str]:
     """The water surface (nx, ny) of a snapshot and where it came from.
 
-    From ``alpha_water`` (column integral) when it is stored and not 1 everywhere; otherwise from
-    the pressure (:func:`hydrostatic_surface`). A free-surface run whose alpha_water is 1 in every
+    The top of the box when the case has no free surface (a rigid lid); from ``alpha_water``
+    (column integral) when it is stored and not 1 everywhere; otherwise from the pressure
+    (:func:`hydrostatic_surface`). A free-surface run whose alpha_water is 1 in every
     cell has not stored its water fraction (the native coupled path did so up to this version).
     """
-    _x, _y, z = run.coordinates
-    lower, _ = run.domain_bounds
+    x, y, z = run.coordinates
+    lower, upper = run.domain_bounds
+    fluid_spec = getattr(run.case, "fluid", None)
+    if fluid_spec is not None and not fluid_spec.free_surface:
+        return np.full((len(x), len(y)), float(upper[2])), "the top of the box (no free surface: a lid)"
     if "alpha_water" in run.fluid_fields:
         aw = run.fluid("alpha_water", snapshot)
         if float(aw.min()) < 0.999:
