@@ -9,9 +9,9 @@ with a free surface the tilted gravity also drives the air, which nothing holds 
 (no pressure gradient along x can balance it), and the runs blew up at t = 0.75 and 2.15 s.
 After a spin-up the script averages over the window [spin-up, end]:
 
-- q_s: the flume-mean grain volume flux sum V_i u_x,i / (L W) (all grains, every frame of the
-  window; :func:`coupler.analysis.bedload.flume_mean_flux`), and for comparison the net count
-  through the mid-length section (every lap counts);
+- q_s: the net count of grain volume through the mid-length section (every lap counts), and for
+  comparison the flume-mean grain volume flux sum V_i u_x,i / (L W) (all grains, every frame of
+  the window; :func:`coupler.analysis.bedload.flume_mean_flux`);
 - theta = tau / ((rho_s - rho) g D_m), D_m the volume-weighted mean diameter of the grains,
   tau = rho g h S the depth-slope product (h = the lid minus the mean elevation of the grain
   surface seen from above); the Eq. (6.1) stress and the grains' summed fluid force per bed area
@@ -44,28 +44,42 @@ def overrides(args: argparse.Namespace) -> list[str]:
     g = 9.81
     length, width = args.length, 0.3
     height = args.height
-    return [
-        'boundaries.x_min={type="periodic"}',
-        'boundaries.x_max={type="periodic"}',
-        'boundaries.z_max={type="free_slip"}',
-        "fluid.free_surface=false",
-        f"domain.cell_size={args.cell}",
-        f"domain.upper=[{length}, {width}, {height}]",
-        f"domain.gravity=[{g * math.sin(beta):.6f}, 0.0, {-g * math.cos(beta):.6f}]",
-        f"grains.region.upper=[{length}, {width}, {height - args.cell}]",
-        f"grains.packing_height={args.packing}",
-        f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
-        f"contact.normal_stiffness={args.stiffness}",
-        f"time.end={args.time}",
-        f"time.cfl={args.cfl}",
-        f"output.interval={args.interval}",
-        "output.vtk=false",
-        'output.fields=["velocity", "pressure", "solid_fraction", "nu_t"]',
-    ]
+    if args.mode == "lid":
+        sets = [
+            'boundaries.x_min={type="periodic"}',
+            'boundaries.x_max={type="periodic"}',
+            'boundaries.z_max={type="free_slip"}',
+            "fluid.free_surface=false",
+            f"domain.gravity=[{g * math.sin(beta):.6f}, 0.0, {-g * math.cos(beta):.6f}]",
+        ]
+    else:  # the shipped inflow/outflow flume with its free surface, horizontal
+        sets = ['output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]']
+    return (
+        sets
+        + [
+            f"domain.cell_size={args.cell}",
+            f"domain.upper=[{length}, {width}, {height}]",
+            f"grains.region.upper=[{length}, {width}, {height - args.cell}]",
+            f"grains.packing_height={args.packing}",
+            f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
+            f"contact.normal_stiffness={args.stiffness}",
+            f"time.end={args.time}",
+            f"time.cfl={args.cfl}",
+            f"output.interval={args.interval}",
+            "output.vtk=false",
+        ]
+        + (['output.fields=["velocity", "pressure", "solid_fraction", "nu_t"]'] if args.mode == "lid" else [])
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--mode",
+        choices=("lid", "inflow"),
+        default="lid",
+        help="lid: periodic, sloped, free-slip lid (steady); inflow: the shipped inflow/outflow flume (no feed)",
+    )
     p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
     p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
     p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
@@ -109,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         fx = run.body("fluid_force")[frames][:, :, 0].sum(axis=1)
         tau_grains = float(np.mean(fx)) / area
         tau_drag = float(np.mean(fx + rho * float(run.gravity[0]) * vol.sum())) / area
+        print(f"mode {args.mode}")
         s = load.density_ratio
         d_m = load.mean_diameter
         rho_s = s * rho
@@ -116,8 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         theta_61 = bedload.shields_number(stress.mean, rho_s, rho, g, d_m)
         q_flume = float(load.flume_rate.sum())
         q_section = load.section_total
-        q_star = bedload.einstein_number(q_flume, s, g, d_m)
-        q_star_section = bedload.einstein_number(q_section, s, g, d_m)
+        q_star_flume = bedload.einstein_number(q_flume, s, g, d_m)
+        q_star = bedload.einstein_number(q_section, s, g, d_m)
         wp = float(bedload.wong_parker(theta))
         mpm = float(bedload.meyer_peter_muller(theta))
         n_exit = int(np.sum(np.isfinite(run.body("exit_time"))))
@@ -146,11 +161,11 @@ def main(argv: list[str] | None = None) -> int:
             ("theta (Eq. (6.1))", theta_61),
             ("q_s flume mean (m2/s)", q_flume),
             ("q_s mid-section count (m2/s)", q_section),
-            ("q* (flume mean)", q_star),
-            ("q* (section count)", q_star_section),
+            ("q* (section count)", q_star),
+            ("q* (flume mean)", q_star_flume),
             ("q* Wong & Parker at theta", wp),
             ("q* Meyer-Peter & Müller at theta", mpm),
-            ("q* / Wong & Parker (section count)", q_star_section / wp if wp > 0 else float("nan")),
+            ("q* / Wong & Parker (flume mean)", q_star_flume / wp if wp > 0 else float("nan")),
         ):
             print(f"| {name} | {value:.4g} |")
         ratio = q_star / wp if wp > 0 else float("inf")
