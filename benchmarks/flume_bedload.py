@@ -44,13 +44,16 @@ def overrides(args: argparse.Namespace) -> list[str]:
     g = 9.81
     length, width = args.length, 0.3
     height = args.height
+    tilt = f"domain.gravity=[{g * math.sin(beta):.6f}, 0.0, {-g * math.cos(beta):.6f}]"
+    periodic = ['boundaries.x_min={type="periodic"}', 'boundaries.x_max={type="periodic"}']
     if args.mode == "lid":
+        sets = [*periodic, 'boundaries.z_max={type="free_slip"}', "fluid.free_surface=false", tilt]
+    elif args.mode == "surface":
         sets = [
-            'boundaries.x_min={type="periodic"}',
-            'boundaries.x_max={type="periodic"}',
-            'boundaries.z_max={type="free_slip"}',
-            "fluid.free_surface=false",
-            f"domain.gravity=[{g * math.sin(beta):.6f}, 0.0, {-g * math.cos(beta):.6f}]",
+            *periodic,
+            tilt,
+            f"fluid.water_depth={args.depth}",
+            'output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]',
         ]
     else:  # the shipped inflow/outflow flume with its free surface, horizontal
         sets = ['output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]']
@@ -76,10 +79,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--mode",
-        choices=("lid", "inflow"),
+        choices=("lid", "surface", "inflow"),
         default="lid",
-        help="lid: periodic, sloped, free-slip lid (steady); inflow: the shipped inflow/outflow flume (no feed)",
+        help="lid: periodic, sloped, free-slip lid; surface: periodic, sloped, free surface; "
+        "inflow: the shipped inflow/outflow flume (horizontal, no feed)",
     )
+    p.add_argument("--depth", type=float, default=0.27, help="initial water depth (m), mode surface")
     p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
     p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
     p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
