@@ -4,9 +4,18 @@ The shipped gravel flume (``cases/gravel_flume.toml``: the five thesis classes, 
 mass fractions 0.2 each, on a fixed rough base) made **periodic in x** with the bed slope as a
 tilted gravity, g = 9.81 (sin b, 0, -cos b), tan b = S: the water and the grains that leave
 downstream come back upstream, so the transport can become steady without a sediment feed.
-The free surface is replaced by a free-slip lid (the rigid-lid approximation, water to the top):
-with a free surface the tilted gravity also drives the air, which nothing holds in a periodic box
-(no pressure gradient along x can balance it), and the runs blew up at t = 0.75 and 2.15 s.
+Three layouts (``--mode``): ``surface`` (default; periodic, sloped, free surface under the open
+top), ``lid`` (periodic, sloped, a free-slip lid instead of the free surface: water to the top)
+and ``inflow`` (the shipped inflow/outflow flume, horizontal, no feed).
+
+What limits it (session 3, 0.03 m cells, 212 grains, 1.2 x 0.3 m): no layout gave a steady
+bedload. ``surface`` at S = 0.07 runs 2 s (the default; the transport still decays, from 0.06 to
+0.004 m2/s between 0.2 and 2 s, as the grains settle into a bed) and blew up at 2.15 s when run
+on (0.75 s with time.cfl = 0.25; 0.79 s at S = 0.03); ``lid`` blew up at 0.29 s (contact
+stiffness 2e4 and 1e6 alike); ``inflow`` loses every grain through the outlet within 3 s. The
+blow-ups are |v| > 20 m/s inside the grain layer, in the native coupled engine (a tilted gravity
+also drives the air of the periodic free-surface box, which nothing holds; the lid case has no
+air and failed sooner, so that is not the whole cause).
 After a spin-up the script averages over the window [spin-up, end]:
 
 - q_s: the net count of grain volume through the mid-length section (every lap counts), and for
@@ -80,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--mode",
         choices=("lid", "surface", "inflow"),
-        default="lid",
+        default="surface",
         help="lid: periodic, sloped, free-slip lid; surface: periodic, sloped, free surface; "
         "inflow: the shipped inflow/outflow flume (horizontal, no feed)",
     )
@@ -88,13 +97,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
     p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
     p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
-    p.add_argument("--slope", type=float, default=0.02, help="bed slope S = tan b")
+    p.add_argument("--slope", type=float, default=0.07, help="bed slope S = tan b")
     p.add_argument("--packing", type=float, default=0.09, help="grains.packing_height (m)")
     p.add_argument("--velocity", type=float, default=2.0, help="initial water velocity (m/s)")
     p.add_argument("--stiffness", type=float, default=2.0e4, help="contact.normal_stiffness (N/m)")
-    p.add_argument("--time", type=float, default=10.0, help="simulated time (s)")
+    p.add_argument("--time", type=float, default=2.0, help="simulated time (s); longer runs blew up (see above)")
     p.add_argument("--cfl", type=float, default=0.4, help="time.cfl")
-    p.add_argument("--spinup", type=float, default=4.0, help="start of the averaging window (s)")
+    p.add_argument("--spinup", type=float, default=1.0, help="start of the averaging window (s)")
     p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
     p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
