@@ -104,6 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--time", type=float, default=2.0, help="simulated time (s); longer runs blew up (see above)")
     p.add_argument("--cfl", type=float, default=0.4, help="time.cfl")
     p.add_argument("--spinup", type=float, default=1.0, help="start of the averaging window (s)")
+    p.add_argument(
+        "--window-end",
+        type=float,
+        default=1.95,
+        help="end of the averaging window (s): the frame at 2.0 s already holds the start of the blow-up "
+        "(pressure +-4e5 Pa, grain fluid forces 10x)",
+    )
     p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
     p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
@@ -123,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     with open_run(args.out) as run:
         wall = wall if wall is not None else float(run.summary.get("wall_time_s", float("nan")))
         t_end = float(run.time[-1])
-        window = Window(args.spinup, None)
+        window = Window(args.spinup, args.window_end)
         frames = run.frames(window)
         raster = surface_size.raster_of_run(run, int(frames[-1]))
         bed_z = float(raster.height.mean())
@@ -156,8 +163,8 @@ def main(argv: list[str] | None = None) -> int:
             f"steps {run.summary.get('steps')}, grains {run.n_bodies} (exited {n_exit})"
         )
         print(
-            f"window {args.spinup:g}-{t_end:.3g} s ({len(frames)} frames); grid {args.cell} m, flume "
-            f"{args.length} x 0.3 m periodic, slope {args.slope}"
+            f"window {args.spinup:g}-{float(run.time[frames[-1]]):.3g} s ({len(frames)} frames); "
+            f"grid {args.cell} m, flume {args.length} x 0.3 m ({args.mode}), slope {0 if args.mode == 'inflow' else args.slope}"
         )
         print(
             f"D_m {d_m * 1e3:.1f} mm, s {s:.3f}, depth h {info['depth_m']:.4f} m (surface: {info['surface_source']}), "
