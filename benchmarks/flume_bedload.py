@@ -164,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(
             f"window {args.spinup:g}-{float(run.time[frames[-1]]):.3g} s ({len(frames)} frames); "
-            f"grid {args.cell} m, flume {args.length} x 0.3 m ({args.mode}), slope {0 if args.mode == 'inflow' else args.slope}"
+            f"grid {args.cell} m, flume {args.length} x 0.3 m ({args.mode}), "
+            f"slope {0 if args.mode == 'inflow' else args.slope}"
         )
         print(
             f"D_m {d_m * 1e3:.1f} mm, s {s:.3f}, depth h {info['depth_m']:.4f} m (surface: {info['surface_source']}), "
