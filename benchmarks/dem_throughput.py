@@ -62,23 +62,19 @@ contacts = false
 """
 
 #: A 5-sphere clump (a flattened cross), scaled per class to its equivalent diameter.
-FIVE = (
-    "[[0.0, 0.0, 0.0, 0.5], [0.45, 0.0, 0.0, 0.4], [-0.45, 0.0, 0.0, 0.4], "
-    "[0.0, 0.35, 0.05, 0.35], [0.0, -0.35, -0.05, 0.35]]"
-)
+FIVE = ("[[0.0, 0.0, 0.0, 0.5], [0.45, 0.0, 0.0, 0.4], [-0.45, 0.0, 0.0, 0.4], "
+        "[0.0, 0.35, 0.05, 0.35], [0.0, -0.35, -0.05, 0.35]]")
 
 
 def bench_case(model: str):
     classes = "".join(
         f'[[grains.classes]]\nname = "D{round(d * 1000)}"\ndiameter = {d}\nshape = "spheres"\nspheres = {FIVE}\n'
-        for d in (0.04, 0.05, 0.07, 0.09, 0.12)
-    )
+        for d in (0.04, 0.05, 0.07, 0.09, 0.12))
     return loads_case(CASE.format(classes=classes, model=model), source="bench_pour.toml")
 
 
-def native_rate(
-    case, n_steps: int, sort: str = "counting", threads: int | None = None, repeats: int = REPEATS
-) -> dict[str, float]:
+def native_rate(case, n_steps: int, sort: str = "counting", threads: int | None = None,
+                repeats: int = REPEATS) -> dict[str, float]:
     """Best of ``repeats`` runs of ``n_steps`` from the same start (the machine is shared: take the least loaded)."""
     wall = float("inf")
     for _ in range(repeats):
@@ -88,13 +84,8 @@ def native_rate(
         t0 = time.perf_counter()
         model.step(dt, n_steps)
         wall = min(wall, time.perf_counter() - t0)
-    return {
-        "sphere_steps_per_s": model.n_spheres * n_steps / wall,
-        "n_spheres": model.n_spheres,
-        "dt_s": dt,
-        "wall_s": wall,
-        "rebuilds": model.rebuilds,
-    }
+    return {"sphere_steps_per_s": model.n_spheres * n_steps / wall, "n_spheres": model.n_spheres,
+            "dt_s": dt, "wall_s": wall, "rebuilds": model.rebuilds}
 
 
 def liggghts_rate(case, n_steps: int, repeats: int = REPEATS) -> dict[str, float] | None:
@@ -120,11 +111,8 @@ def sort_table() -> None:
         n = 2**p
         keys = rng.integers(0, max(1, n // 8), n).astype(np.int64)
         times = []
-        for fn in (
-            lambda k=keys: bitonic_argsort(k),
-            lambda k=keys, c=n // 8 + 1: counting_argsort(k, c),
-            lambda k=keys: np.argsort(k, kind="stable"),
-        ):
+        for fn in (lambda k=keys: bitonic_argsort(k), lambda k=keys, c=n // 8 + 1: counting_argsort(k, c),
+                   lambda k=keys: np.argsort(k, kind="stable")):
             reps = max(1, min(50, 2**20 // n))
             t0 = time.perf_counter()
             for _ in range(reps):
@@ -136,10 +124,8 @@ def sort_table() -> None:
 
 
 def scaling_table(template: Clump, threads: int) -> None:
-    print(
-        f"\n# native cost per step against the number of bodies (lattice of 5-sphere clumps, gravity, box, "
-        f"{threads} thread(s))"
-    )
+    print(f"\n# native cost per step against the number of bodies (lattice of 5-sphere clumps, gravity, box, "
+          f"{threads} thread(s))")
     print(f"{'bodies':>8} {'spheres':>8} {'ms/step':>9} {'us/body-step':>13}")
     from coupler.native.dem.walls import Walls
 
@@ -155,19 +141,8 @@ def scaling_table(template: Clump, threads: int) -> None:
         rng = np.random.default_rng(1)
         q = rng.normal(size=(n, 4))
         q /= np.linalg.norm(q, axis=1, keepdims=True)
-        m = DemModel(
-            [template],
-            np.zeros(n, int),
-            pos,
-            q,
-            rng.normal(0, 0.1, (n, 3)),
-            np.zeros((n, 3)),
-            law,
-            walls=walls,
-            domain_lower=(0, 0, 0),
-            domain_upper=upper,
-            threads=threads,
-        )
+        m = DemModel([template], np.zeros(n, int), pos, q, rng.normal(0, 0.1, (n, 3)), np.zeros((n, 3)), law,
+                     walls=walls, domain_lower=(0, 0, 0), domain_upper=upper, threads=threads)
         dt = m.stable_dt()
         m.step(dt, 5)
         steps = max(5, 200_000 // n)
@@ -184,10 +159,8 @@ def main() -> None:
     args = parser.parse_args()
     print(f"# DEM throughput, {os.cpu_count()} cores, numba threads {os.environ.get('NUMBA_NUM_THREADS', 'all')}")
     print("# sphere-steps per second; native on 1 and on 2 numba threads, LIGGGHTS serial (1 MPI rank)")
-    print(
-        f"{'model':>6} {'spheres':>8} {'dt (s)':>10} {'native 1 thr':>13} {'native 2 thr':>13} "
-        f"{'LIGGGHTS':>10} {'best native/LIGGGHTS':>21}"
-    )
+    print(f"{'model':>6} {'spheres':>8} {'dt (s)':>10} {'native 1 thr':>13} {'native 2 thr':>13} "
+          f"{'LIGGGHTS':>10} {'best native/LIGGGHTS':>21}")
     ratio_hertz = float("nan")
     for model in ("hertz", "hooke"):
         case = bench_case(model)
@@ -199,19 +172,13 @@ def main() -> None:
         ratio = best / lig_rate
         if model == "hertz":
             ratio_hertz = ratio
-        print(
-            f"{model:>6} {one['n_spheres']:>8} {one['dt_s']:>10.3g} {one['sphere_steps_per_s']:>13.3g} "
-            f"{two['sphere_steps_per_s']:>13.3g} {lig_rate:>10.3g} {ratio:>21.2f}"
-        )
+        print(f"{model:>6} {one['n_spheres']:>8} {one['dt_s']:>10.3g} {one['sphere_steps_per_s']:>13.3g} "
+              f"{two['sphere_steps_per_s']:>13.3g} {lig_rate:>10.3g} {ratio:>21.2f}")
     case = bench_case("hertz")
-    rates = {
-        s: native_rate(case, max(200, args.steps // 4), sort=s, threads=1, repeats=1)["sphere_steps_per_s"]
-        for s in ("counting", "bitonic")
-    }
-    print(
-        f"\n# neighbour sort inside the pour (1 thread; lists are rebuilt rarely, so the sort hardly shows): "
-        f"counting {rates['counting']:.3g}, bitonic {rates['bitonic']:.3g} sphere-steps/s"
-    )
+    rates = {s: native_rate(case, max(200, args.steps // 4), sort=s, threads=1, repeats=1)["sphere_steps_per_s"]
+             for s in ("counting", "bitonic")}
+    print(f"\n# neighbour sort inside the pour (1 thread; lists are rebuilt rarely, so the sort hardly shows): "
+          f"counting {rates['counting']:.3g}, bitonic {rates['bitonic']:.3g} sphere-steps/s")
     sort_table()
     grain = DemModel.from_case(case).clumps[0]
     scaling_table(grain, threads=1)

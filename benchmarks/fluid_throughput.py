@@ -115,7 +115,8 @@ def run(backend: str, n: int, width: int, end_T: float, ranks: int, root: Path) 
         solver_wall = summary.get("solver_wall_s", wall)
         rate = cells * steps / solver_wall
     error, points = front_error(out / "results.h5")
-    return {"cells": cells, "steps": steps, "wall": solver_wall, "rate": rate, "front_error": error, "points": points}
+    return {"cells": cells, "steps": steps, "wall": solver_wall, "rate": rate,
+            "front_error": error, "points": points}
 
 
 def pressure_table(n: int, width: int) -> list[tuple[str, int, float, float]]:
@@ -160,25 +161,17 @@ def main(argv: list[str] | None = None) -> int:
             foam = run("external", args.cells_across, args.width_cells, args.end_T, c, root)
             rows.append((c, native, foam))
     layer = numba.threading_layer()
-    print(
-        f"3-D dam break, {rows[0][1]['cells']} cells, {args.cells_across} cells across a, T <= {args.end_T:g}, "
-        f"numba threading layer {layer}"
-    )
+    print(f"3-D dam break, {rows[0][1]['cells']} cells, {args.cells_across} cells across a, T <= {args.end_T:g}, "
+          f"numba threading layer {layer}")
     print(f"{'solver':<28}{'steps':>8}{'wall s':>10}{'cell-steps/s':>15}{'front err':>11}{'ratio':>8}")
     for c, native, foam in rows:
         ratio = native["rate"] / foam["rate"]
-        print(
-            f"{'native (' + str(c) + ' threads)':<28}{native['steps']:>8}{native['wall']:>10.1f}"
-            f"{native['rate']:>15.3e}{native['front_error']:>11.3f}{ratio:>8.2f}"
-        )
-        print(
-            f"{'interFoam (' + str(c) + ' ranks)':<28}{foam['steps']:>8}{foam['wall']:>10.1f}"
-            f"{foam['rate']:>15.3e}{foam['front_error']:>11.3f}{1.0:>8.2f}"
-        )
-    print(
-        f"front error: mean |Z - Z_MM| / Z_MM over {rows[0][1]['points']} Martin & Moyce points; "
-        f"ratio: native over interFoam on as many cores"
-    )
+        print(f"{'native (' + str(c) + ' threads)':<28}{native['steps']:>8}{native['wall']:>10.1f}"
+              f"{native['rate']:>15.3e}{native['front_error']:>11.3f}{ratio:>8.2f}")
+        print(f"{'interFoam (' + str(c) + ' ranks)':<28}{foam['steps']:>8}{foam['wall']:>10.1f}"
+              f"{foam['rate']:>15.3e}{foam['front_error']:>11.3f}{1.0:>8.2f}")
+    print(f"front error: mean |Z - Z_MM| / Z_MM over {rows[0][1]['points']} Martin & Moyce points; "
+          f"ratio: native over interFoam on as many cores")
     print()
     print(f"{'pressure solver':<28}{'iterations':>11}{'seconds':>10}{'residual':>11}")
     for name, iterations, seconds, residual in pressure_table(args.cells_across, args.width_cells):

@@ -44,21 +44,12 @@ def run_one(n: int, transport: str, steps: int, plugin: Path, work: Path) -> tup
     length = (0.1, 0.1, 0.1)
     name, _, variant = transport.partition("-")
     with FoamExchange(name, work / f"run_{n}_{transport}", timeout=300.0, shared_memory=variant != "noshm") as ex:
-        case = write_box_case(
-            work / f"case_{n}_{transport}",
-            (n, n, n),
-            length,
-            plugin,
-            steps=steps,
-            dt=5e-4,
-            water_level=0.07,
-            function_object=ex.function_object_text(plugin),
-        )
+        case = write_box_case(work / f"case_{n}_{transport}", (n, n, n), length, plugin, steps=steps, dt=5e-4,
+                              water_level=0.07, function_object=ex.function_object_text(plugin))
         log = case.root / "log.interFoam"
         with log.open("w") as handle:
-            proc = subprocess.Popen(
-                ["interFoam", "-case", str(case.root)], stdout=handle, stderr=subprocess.STDOUT, env=foam_env()
-            )
+            proc = subprocess.Popen(["interFoam", "-case", str(case.root)], stdout=handle, stderr=subprocess.STDOUT,
+                                    env=foam_env())
         try:
             ex.attach(proc, log)
             geo = ex.accept()
@@ -90,13 +81,10 @@ def main() -> None:
     plugin = ensure_plugin()
     sizes = [int(s) for s in args.sizes.split(",")]
     transports = args.transports.split(",")
-    print(
-        f"interFoam + coupler plugin, {args.steps} steps per run (8 above 200k cells; first excluded), medians per step"
-    )
-    print(
-        f"{'cells':>8} {'transport':>10} {'solver step ms':>15} {'exchange ms':>12} {'of it waiting':>14} "
-        f"{'exchange/step':>14}"
-    )
+    print(f"interFoam + coupler plugin, {args.steps} steps per run (8 above 200k cells; first excluded), "
+          "medians per step")
+    print(f"{'cells':>8} {'transport':>10} {'solver step ms':>15} {'exchange ms':>12} {'of it waiting':>14} "
+          f"{'exchange/step':>14}")
     fractions = []
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="coupler_bench_") as tmp:
@@ -106,11 +94,8 @@ def main() -> None:
                 cells, exchange, wait, step = run_one(n, transport, steps, plugin, Path(tmp))
                 if transport in TRANSPORTS:
                     fractions.append(exchange / step)
-                print(
-                    f"{cells:>8} {transport:>10} {1e3 * step:>15.1f} {1e3 * exchange:>12.2f} {1e3 * wait:>14.2f} "
-                    f"{exchange / step:>14.4f}",
-                    flush=True,
-                )
+                print(f"{cells:>8} {transport:>10} {1e3 * step:>15.1f} {1e3 * exchange:>12.2f} {1e3 * wait:>14.2f} "
+                      f"{exchange / step:>14.4f}", flush=True)
     print(f"(wall {time.perf_counter() - start:.0f} s)")
     print(f"RESULT foam_exchange_fraction={max(fractions):.4f}")
 

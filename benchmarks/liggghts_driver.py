@@ -55,10 +55,8 @@ def main() -> None:
             read_state = _time(lambda: dem.call("state"), args.repeats)
             read_motion = _time(lambda: dem.call("motion"), args.repeats)
             write_loads = _time(lambda: dem.call("set_fluid_loads", force, torque), args.repeats)
-            coupled = _time(
-                lambda: (dem.call("state"), dem.call("set_fluid_loads", force, torque), dem.call("advance", 1)),
-                args.repeats,
-            )
+            coupled = _time(lambda: (dem.call("state"), dem.call("set_fluid_loads", force, torque),
+                                     dem.call("advance", 1)), args.repeats)
         finally:
             dem.close()
     overhead = read_state + write_loads
