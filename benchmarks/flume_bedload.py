@@ -1,7 +1,8 @@
 """Steady bedload of the native gravel flume against Wong & Parker (2006).
 
-The shipped gravel flume (``cases/gravel_flume.toml``: the five thesis classes, 40-120 mm,
-mass fractions 0.2 each, on a fixed rough base) made **periodic in x** with the bed slope as a
+The gravel flume (``BASE_TOML`` below: ``cases/gravel_flume.toml`` as it was before it took a
+pre-poured bed, the five thesis classes, 40-120 mm, mass fractions 0.2 each, placed at random
+over a fixed rough base) made **periodic in x** with the bed slope as a
 tilted gravity, g = 9.81 (sin b, 0, -cos b), tan b = S: the water and the grains that leave
 downstream come back upstream, so the transport can become steady without a sediment feed.
 Three layouts (``--mode``): ``surface`` (default; periodic, sloped, free surface under the open
@@ -46,6 +47,83 @@ sys.path.insert(0, str(ROOT))
 
 from coupler.analysis import Window, bed_stress, bedload, open_run, surface_size  # noqa: E402
 from coupler.analysis.report import depth_slope_stress  # noqa: E402
+
+#: The flume of the benchmark (the shipped gravel flume with grains placed at random; the --set keys
+#: of :func:`overrides` coarsen it and pick the layout).
+BASE_TOML = """name = "gravel_flume"
+description = "The thesis's gravel flume scaled to one machine: mixed 40-120 mm clumps on a fixed rough base."
+
+[domain]
+lower = [0.0, 0.0, 0.0]
+upper = [1.2, 0.3, 0.84]
+cell_size = 0.01
+
+[fluid]
+free_surface = true
+water_depth = 0.24
+initial_velocity = [2.0, 0.0, 0.0]
+
+[turbulence]
+model = "smagorinsky"
+
+[boundaries]
+x_min = { type = "inflow", velocity = 2.0, depth = 0.24 }
+x_max = { type = "outflow" }
+y_min = { type = "no_slip" }
+y_max = { type = "no_slip" }
+z_max = { type = "atmosphere" }
+
+[bed]
+type = "grains"
+grain_diameter = 0.03
+layers = 1
+
+[grains]
+density = 2650.0
+packing_height = 0.12
+fraction_basis = "mass"
+seed = 11
+placement = "random"
+region = { lower = [0.0, 0.0, 0.03], upper = [1.2, 0.3, 0.84] }
+
+[[grains.classes]]
+name = "D40"
+diameter = 0.040
+fraction = 0.2
+
+[[grains.classes]]
+name = "D50"
+diameter = 0.050
+fraction = 0.2
+
+[[grains.classes]]
+name = "D70"
+diameter = 0.070
+fraction = 0.2
+
+[[grains.classes]]
+name = "D90"
+diameter = 0.090
+fraction = 0.2
+
+[[grains.classes]]
+name = "D120"
+diameter = 0.120
+fraction = 0.2
+
+[contact]
+model = "hooke"
+normal_stiffness = 1.0e6
+restitution = 0.3
+friction = 0.6
+
+[time]
+end = 2.0
+cfl = 0.4
+
+[output]
+interval = 0.05
+"""
 
 
 def overrides(args: argparse.Namespace) -> list[str]:
@@ -119,11 +197,11 @@ def main(argv: list[str] | None = None) -> int:
     sets = overrides(args)
     wall = None
     if not args.reuse:
-        from coupler.case import load_case
+        from coupler.case import loads_case
         from coupler.runner import run_case
 
-        case = load_case(ROOT / "cases" / "gravel_flume.toml", overrides=sets)
-        print("case: cases/gravel_flume.toml --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
+        case = loads_case(BASE_TOML, source="benchmarks/flume_bedload.py:BASE_TOML", overrides=sets)
+        print("case: BASE_TOML --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
         t0 = time.perf_counter()
         run_case(case, args.out, force=True)
         wall = time.perf_counter() - t0
