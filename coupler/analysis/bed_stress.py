@@ -24,11 +24,15 @@ viscous term uses nu alone and the result says so.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from coupler.analysis.run import WHOLE_RUN, RunData, Window
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "BedStress",
@@ -255,7 +259,7 @@ def bed_stress_of_run(
     )
 
 
-def plot_bed_stress(result: BedStress, bed_x=None, bed_elevation=None, size_x=None, surface_size=None):
+def plot_bed_stress(result: BedStress, bed_x=None, bed_elevation=None, size_x=None, surface_size=None) -> Figure:
     """Fig. 6-42/6-43: bed elevation and water surface (top), Eq. (6.1) stress (middle), surface size (bottom)."""
     from coupler.analysis.figures import new_figure
 

@@ -23,11 +23,15 @@ q* = 8 (theta - 0.047)^1.5, and Wong & Parker (2006), q* = 3.97 (theta - 0.0495)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from coupler.analysis.run import WHOLE_RUN, RunData, Window
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "Bedload",
@@ -317,7 +321,7 @@ def bedload_of_run(
     return result
 
 
-def plot_bedload(result: Bedload):
+def plot_bedload(result: Bedload) -> Figure:
     """Outlet and cross-section transport rate per class against time (stacked bars of the bins)."""
     from coupler.analysis.figures import class_colours, new_figure
 
@@ -340,7 +344,7 @@ def plot_bedload(result: Bedload):
     return fig
 
 
-def plot_bedload_dimensionless(result: Bedload):
+def plot_bedload_dimensionless(result: Bedload) -> Figure:
     """q* against theta with the Meyer-Peter & Müller and Wong & Parker curves."""
     from coupler.analysis.figures import new_figure
 

@@ -9,12 +9,16 @@ the time series of the count, of the mean size and of the share of large grains 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from coupler.analysis.force_chains import connected_groups, pair_forces
 from coupler.analysis.run import WHOLE_RUN, RunData, Window
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["LARGE_DIAMETER", "Clusters", "clusters_of_frame", "clusters_of_run", "plot_clusters"]
 
@@ -100,7 +104,7 @@ def clusters_of_run(run: RunData, window: Window = WHOLE_RUN) -> Clusters:
     return out
 
 
-def plot_clusters(result: Clusters, lower: FloatArray, upper: FloatArray):
+def plot_clusters(result: Clusters, lower: FloatArray, upper: FloatArray) -> Figure:
     """Cluster count and largest cluster against time, and the cluster centres in plan (colour = time)."""
     from coupler.analysis.figures import new_figure
 

@@ -151,7 +151,7 @@ def render_chains(
     alive=None,
     size=(900, 600),
     period: tuple[float, float] | None = None,
-):
+) -> bytes:
     """PNG bytes of a 3-D view: grains as translucent spheres, chain links as tubes of radius ~ force.
 
     ``period`` = (x_lower, length) folds the grains of a periodic flume into the box.

@@ -16,11 +16,15 @@ Beside them, as in Fig. 6-41, the x fluid and contact forces over the submerged 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from coupler.analysis.run import MOVING_SPEED, WHOLE_RUN, RunData, Window, quaternion_to_matrix
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["Orientation", "axis_angles", "motion_events", "orientation", "orientation_of_run", "plot_orientation"]
 
@@ -164,7 +168,7 @@ def orientation_of_run(run: RunData, window: Window = WHOLE_RUN) -> Orientation:
     )
 
 
-def plot_orientation(result: Orientation):
+def plot_orientation(result: Orientation) -> Figure:
     """Histograms of the long-axis angle to x and the short-axis angle to z at the starts and stops."""
     from coupler.analysis.figures import new_figure
 

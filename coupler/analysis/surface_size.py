@@ -12,11 +12,15 @@ share is reported. The same raster gives the bed elevation map (top of the grain
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from coupler.analysis.run import RunData, quaternion_to_matrix
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["SurfaceRaster", "surface_raster", "surface_size_profile", "grain_spheres", "raster_of_run", "plot_surface"]
 
@@ -201,7 +205,7 @@ def raster_of_run(run: RunData, frame: int, pixel: float | None = None) -> Surfa
     return raster
 
 
-def plot_surface(raster: SurfaceRaster, edges: FloatArray):
+def plot_surface(raster: SurfaceRaster, edges: FloatArray) -> Figure:
     """Map of the surface grain size seen from above, and its area-weighted mean per x bin."""
     from coupler.analysis.figures import new_figure
 

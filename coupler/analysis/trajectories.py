@@ -9,11 +9,15 @@ moving frames; shown from above (x-y, Figs. 6-25, 6-26, 6-28 to 6-33) and from t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from coupler.analysis.run import MOVING_SPEED, WHOLE_RUN, RunData, Window
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["Trajectories", "moving_segments", "trajectories", "trajectories_of_run", "plot_trajectories"]
 
@@ -141,7 +145,7 @@ def trajectories_of_run(run: RunData, window: Window = WHOLE_RUN) -> Trajectorie
     )
 
 
-def plot_trajectories(result: Trajectories, lower: FloatArray, upper: FloatArray):
+def plot_trajectories(result: Trajectories, lower: FloatArray, upper: FloatArray) -> Figure:
     """Plan (x-y) and side (x-z) views of the moving-grain paths, one colour per class."""
     from coupler.analysis.figures import class_colours, new_figure
 

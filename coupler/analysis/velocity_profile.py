@@ -19,12 +19,16 @@ Two fits over the log layer (default: from the top of the bed to half the depth 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from coupler.analysis.bed_stress import surface_of_snapshot
 from coupler.analysis.run import WHOLE_RUN, RunData, Window
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "KAPPA",
@@ -210,7 +214,7 @@ def velocity_profile_of_run(
     )
 
 
-def plot_velocity_profile(result: VelocityProfile):
+def plot_velocity_profile(result: VelocityProfile) -> Figure:
     """The mean u(z) with the log-layer points and both fitted log laws."""
     from coupler.analysis.figures import new_figure
 
