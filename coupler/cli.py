@@ -188,7 +188,7 @@ def _doctor(args: argparse.Namespace) -> int:
     from coupler import __version__
 
     print(f"coupler {__version__} on Python {platform.python_version()} ({sys.executable})")
-    for module in ("numpy", "scipy", "numba", "h5py", "pydantic", "meshio", "pyvista", "matplotlib", "tqdm"):
+    for module in ("numpy", "scipy", "numba", "h5py", "pydantic", "pyvista", "matplotlib", "tqdm"):
         print(f"  {module:<11} {_version_of(module)}")
     try:
         import numba
