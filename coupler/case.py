@@ -66,6 +66,14 @@ Str = Annotated[str, Strict()]
 PositiveFloat = Annotated[float, Strict(), Field(gt=0)]
 NonNegativeFloat = Annotated[float, Strict(), Field(ge=0)]
 Vector3 = tuple[Float, Float, Float]
+#: Names that may reach an engine's input (LIGGGHTS comments, OpenFOAM dictionaries, file names):
+#: letters, digits and ``_ . + -``, starting with a letter or digit, at most 64 characters.
+SAFE_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}$"
+SafeName = Annotated[str, Strict(), Field(pattern=SAFE_NAME_PATTERN)]
+#: Free text (``description``): one line of printable characters; it is never written to an engine input.
+FreeText = Annotated[str, Strict(), Field(pattern=r"^[^\x00-\x1f\x7f]*$", max_length=2000)]
+#: Default cap on the number of output frames (``output.max_frames``).
+MAX_FRAMES = 10_000
 
 
 class _Model(BaseModel):
@@ -304,7 +312,7 @@ class GrainClassSpec(_Model):
     ``spheres`` (explicit rows [x, y, z, r] in m, scaled to ``diameter``).
     """
 
-    name: Str
+    name: SafeName
     diameter: PositiveFloat
     fraction: Annotated[float, Strict(), Field(gt=0)] = 1.0
     shape: Literal["thesis", "sphere", "axes", "spheres"] = "thesis"
@@ -334,7 +342,7 @@ class GrainClassSpec(_Model):
 class ExplicitBody(_Model):
     """A body placed by hand (``placement = "explicit"``)."""
 
-    class_name: Str = Field(alias="class")
+    class_name: SafeName = Field(alias="class")
     position: Vector3
     velocity: Vector3 = (0.0, 0.0, 0.0)
     quaternion: tuple[Float, Float, Float, Float] = (1.0, 0.0, 0.0, 0.0)
@@ -483,13 +491,14 @@ class Output(_Model):
     )
     vtk: Bool = True
     contacts: Bool = True
+    max_frames: Annotated[int, Strict(), Field(ge=1)] = MAX_FRAMES
 
 
 class Case(_Model):
     """A whole scene. Build with :func:`load_case` or :func:`loads_case`."""
 
-    name: Str
-    description: Str = ""
+    name: SafeName
+    description: FreeText = ""
     domain: Domain
     fluids: Fluids = Fluids()
     fluid: FluidSpec | None = None
@@ -521,7 +530,39 @@ class Case(_Model):
                 raise ValueError(f"fluid.water_depth {self.fluid.water_depth} m exceeds the domain height {height} m")
         if self.output.interval is not None and self.output.interval > self.time.end:
             raise ValueError(f"output.interval {self.output.interval} s exceeds time.end {self.time.end} s")
+        frames = self.time.end / self.output_interval
+        if frames > self.output.max_frames * (1.0 + 1e-9):
+            raise ValueError(
+                f"output.interval {self.output_interval:g} s over time.end {self.time.end:g} s gives {frames:.4g} "
+                f"frames, above output.max_frames = {self.output.max_frames} (raise the interval or max_frames)"
+            )
+        self._inside_domain()
         return self
+
+    def _inside_domain(self) -> None:
+        """Water, the bed and the grain region must lie in the box (to half a cell)."""
+        lower, upper = self.domain.lower, self.domain.upper
+        regions = []
+        if self.fluid is not None and self.fluid.water_region is not None:
+            regions.append(("fluid.water_region", self.fluid.water_region))
+        if self.grains is not None and self.grains.region is not None:
+            regions.append(("grains.region", self.grains.region))
+        for key, box in regions:
+            for a in range(3):
+                slack = 0.5 * self.domain.cell_size[a]
+                if box.lower[a] < lower[a] - slack or box.upper[a] > upper[a] + slack:
+                    raise ValueError(
+                        f"{key}: {'xyz'[a]} range {box.lower[a]:g}..{box.upper[a]:g} m is outside the domain "
+                        f"{lower[a]:g}..{upper[a]:g} m"
+                    )
+        if self.bed is not None:
+            base = self.bed.elevation if self.bed.elevation is not None else lower[2]
+            top = base + (self.bed.grain_diameter or 0.0) * (self.bed.layers if self.bed.type == "grains" else 0)
+            if not lower[2] <= base < upper[2] or top >= upper[2]:
+                raise ValueError(
+                    f"bed.elevation: the bed {base:g}..{top:g} m is not inside the domain height "
+                    f"{lower[2]:g}..{upper[2]:g} m"
+                )
 
     @property
     def output_interval(self) -> float:
@@ -627,6 +668,12 @@ def _reason(error: dict[str, Any], allowed: Sequence[str] | None) -> str:
         return f"wrong number of items: {error['msg'].lower()}"
     if kind == "model_type" or kind == "dict_type":
         return f"must be a table (got {got!r})"
+    if kind == "string_pattern_mismatch":
+        if error["ctx"].get("pattern") == SAFE_NAME_PATTERN:
+            return f"must be 1-64 letters, digits or _ . + - starting with a letter or digit (got {got!r})"
+        return f"must be one line of printable text (got {got!r})"
+    if kind == "string_too_long":
+        return f"must be at most {error['ctx']['max_length']} characters (got {len(got)})"
     message = str(error["msg"])
     return message.removeprefix("Value error, ")
 
@@ -656,8 +703,15 @@ def _inner_model(annotation: Any) -> Any:
     return None
 
 
+_KEY_IN_MESSAGE = re.compile(r"^(?:Value error, )?([a-z_]+(?:\.[a-z_]+)+):? (.*)$", re.DOTALL)
+
+
 def _case_error(source: str, text: str, error: dict[str, Any], overridden: Sequence[Sequence[Any]] = ()) -> CaseError:
     loc = [p for p in error["loc"] if p not in ("function-after",)]
+    if not loc and error["type"] == "value_error" and (m := _KEY_IN_MESSAGE.match(str(error["msg"]))):
+        # A whole-case check names its key first ("output.interval ..."): report it at that key.
+        loc = m.group(1).split(".")
+        error = {**error, "msg": m.group(2)}
     from_set = any(tuple(loc[: len(path)]) == tuple(path) for path in overridden)
     line = None if from_set else (_find_line(text, loc) if text else None)
     allowed = None
@@ -725,7 +779,9 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
     return data
 
 
-def loads_case(text: str, source: str = "<string>", overrides: Iterable[str] = ()) -> Case:
+def loads_case(
+    text: str, source: str = "<string>", overrides: Iterable[str] = (), check_resources: bool = True
+) -> Case:
     """Validate a case from TOML text.
 
     Parameters
@@ -736,6 +792,8 @@ def loads_case(text: str, source: str = "<string>", overrides: Iterable[str] = (
         File name used in error messages.
     overrides : iterable of str
         ``KEY=VALUE`` items applied after parsing (dotted key paths).
+    check_resources : bool
+        Refuse a case whose memory estimate exceeds this machine (:func:`coupler.checks.check_memory`).
 
     Raises
     ------
@@ -749,18 +807,44 @@ def loads_case(text: str, source: str = "<string>", overrides: Iterable[str] = (
     overrides = list(overrides)
     if overrides:
         data = apply_overrides(data, overrides)
+    overridden = [parse_override(item)[0] for item in overrides]
+    for loc, value, reason in _bad_numbers(data):
+        # Before the models: NaN and inf pass ``gt``/``lt`` bounds and TOML accepts them.
+        raise _case_error(source, text, {"loc": loc, "type": "value_error", "msg": reason, "input": value}, overridden)
     try:
         case = Case.model_validate(data)
     except ValidationError as exc:
         errors = exc.errors()
         # Report the first error; its key path and reason are what the user must fix.
-        overridden = [parse_override(item)[0] for item in overrides]
         raise _case_error(source, text, errors[0], overridden) from None
     resolved = text if not overrides else _dump_toml(data)
-    return case.model_copy(update={"source_text": resolved, "source_path": source})
+    case = case.model_copy(update={"source_text": resolved, "source_path": source})
+    if check_resources:
+        from coupler.checks import check_memory
+
+        check_memory(case)
+    return case
 
 
-def load_case(path: str | Path, overrides: Iterable[str] = ()) -> Case:
+#: Integers must fit the native kernels' int64.
+_INT64 = (-(2**63), 2**63 - 1)
+
+
+def _bad_numbers(data: Any, loc: tuple = ()) -> Iterable[tuple[tuple, Any, str]]:
+    """(key path, value, reason) of every non-finite float and every integer beyond int64."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            yield from _bad_numbers(value, (*loc, key))
+    elif isinstance(data, list | tuple):
+        for i, value in enumerate(data):
+            yield from _bad_numbers(value, (*loc, i))
+    elif isinstance(data, float) and not math.isfinite(data):
+        yield loc, data, f"must be a finite number (got {data!r})"
+    elif isinstance(data, int) and not isinstance(data, bool) and not _INT64[0] <= data <= _INT64[1]:
+        yield loc, data, f"integer {data} is beyond the 64-bit range"
+
+
+def load_case(path: str | Path, overrides: Iterable[str] = (), check_resources: bool = True) -> Case:
     """Load and validate a case file (see :func:`loads_case`)."""
     path = Path(path)
     try:
@@ -769,7 +853,7 @@ def load_case(path: str | Path, overrides: Iterable[str] = ()) -> Case:
         raise CaseError(f"{path}: no such case file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise CaseError(f"{path}: cannot read: {exc}") from None
-    return loads_case(text, source=str(path), overrides=overrides)
+    return loads_case(text, source=str(path), overrides=overrides, check_resources=check_resources)
 
 
 # --------------------------------------------------------------------------- TOML writing
@@ -781,12 +865,33 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, int | float):
         return repr(value)
     if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return _toml_string(value)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
+def _toml_string(value: str) -> str:
+    """A TOML basic string: quotes, backslashes and every control character escaped."""
+    out = []
+    for ch in value:
+        if ch in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_key(key: str) -> str:
+    """A bare key when TOML allows one, else a quoted key."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _toml_string(key)
 
 
 def _dump_toml(data: dict[str, Any], prefix: str = "") -> str:
@@ -797,10 +902,10 @@ def _dump_toml(data: dict[str, Any], prefix: str = "") -> str:
         if isinstance(value, dict) or isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
             tables.append((key, value))
         else:
-            lines.append(f"{key} = {_toml_value(value)}")
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
     out = "\n".join(lines)
     for key, value in tables:
-        name = f"{prefix}{key}"
+        name = f"{prefix}{_toml_key(key)}"
         if isinstance(value, dict):
             out += f"\n\n[{name}]\n" + _dump_toml(value, prefix=f"{name}.")
         else:
@@ -813,8 +918,8 @@ def _dump_toml(data: dict[str, Any], prefix: str = "") -> str:
 
 #: One line per key (unit first): the README's case-file reference is generated from these.
 KEY_DOCS: dict[str, str] = {
-    "name": "case name (used in run logs and reports)",
-    "description": "free text",
+    "name": "case name (run logs, reports, engine inputs): 1-64 letters, digits or _ . + -",
+    "description": "free text, one line of printable characters; never written to an engine input",
     "domain": "table, required: the flume box and its uniform grid",
     "fluids": "table: fluid properties",
     "fluids.water": "table: water",
@@ -872,7 +977,7 @@ KEY_DOCS: dict[str, str] = {
     "grains.initial_velocity": "m/s",
     "grains.random_orientation": "uniformly random initial orientations",
     "grains.classes": "array of tables [[grains.classes]], one per size class",
-    "grains.classes.name": "class name (unique)",
+    "grains.classes.name": "class name (unique; 1-64 letters, digits or _ . + -)",
     "grains.classes.diameter": "m; equivalent-volume diameter",
     "grains.classes.fraction": "relative fraction (normalised over the classes)",
     "grains.classes.shape": "thesis (natural gravel, a:b:c = 1:0.75:0.55), sphere, axes, spheres",
@@ -923,6 +1028,7 @@ KEY_DOCS: dict[str, str] = {
     "output.fields": "fluid snapshot fields: alpha_water, velocity, pressure, solid_fraction, nu_t",
     "output.vtk": "write a VTK series (vtk/*.pvd) besides results.h5",
     "output.contacts": "store contact pairs and forces per frame",
+    "output.max_frames": "most frames a run may write (time.end / output.interval); raise it for longer series",
 }
 
 _TABLE_MODELS: dict[str, type[BaseModel]] = {}
