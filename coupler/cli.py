@@ -1,23 +1,34 @@
 """The ``coupler`` command: parses, calls, prints; no physics here.
 
-Verbs: ``validate``, ``new``, ``grains``, ``doctor``, ``run``, ``setup``. Every verb that
-takes a case takes ``--set KEY=VALUE`` (repeatable, dotted key paths). Errors print one
-line on stderr and exit with status 2, without a traceback.
+Verbs: ``validate``, ``new``, ``grains``, ``doctor``, ``run``, ``setup``, ``repair``. Every verb
+that takes a case takes ``--set KEY=VALUE`` (repeatable, dotted key paths).
+
+Every failure prints one line on stderr, ``coupler: error: ...``, naming what was being done
+and why, without a traceback (``--debug`` shows it). Exit status: 2 bad input (a refused case,
+path or setting, an OSError on a named path, a case too big for this machine), 3 an external
+code failed (OpenFOAM, LIGGGHTS), 1 an unexpected error (the line says where the full
+traceback was written: the run's ``run.log``, else a file in the temporary folder), 130 and
+128 + N when stopped by SIGINT or signal N (SIGTERM, SIGHUP, SIGQUIT raise into the normal
+cleanup, so ``results.h5`` is closed and opens with plain h5py).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+import tempfile
+import traceback
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from coupler.errors import CouplerError
+from coupler.errors import CouplerError, ExternalCodeError
 
 __all__ = ["main", "build_parser", "shipped_cases"]
 
@@ -41,9 +52,13 @@ def _add_set(p: argparse.ArgumentParser) -> None:
     )
 
 
+_DEBUG_HELP = "show the full traceback of a failure (after the one-line error)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coupler", description="A numerical moving-bed flume for gravel-bed rivers.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
+    parser.add_argument("--debug", action="store_true", help=_DEBUG_HELP)
     sub = parser.add_subparsers(dest="verb")
 
     p = sub.add_parser("validate", help="validate case files")
@@ -62,29 +77,41 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a case")
     p.add_argument("case", type=Path)
-    p.add_argument("--out", type=Path, required=True, help="run folder (must not exist unless --force)")
-    p.add_argument("--force", action="store_true", help="replace an existing run folder")
+    # A str, not a Path: Path("") is "." and an empty --out must be refused, not read as the current directory.
+    p.add_argument("--out", required=True, help="run folder (must not exist unless --force)")
+    p.add_argument("--force", action="store_true", help="replace an earlier run folder that coupler made")
     _add_set(p)
 
     p = sub.add_parser("setup", help="install OpenFOAM/LIGGGHTS and build the OpenFOAM plugin")
     p.add_argument("setup_args", nargs=argparse.REMAINDER, help="arguments passed to the setup step")
+
+    p = sub.add_parser("repair", help="make a crashed run's results.h5 open with plain h5py (no h5clear needed)")
+    p.add_argument("run_dir", type=Path, help="the run folder (or its results.h5)")
+
+    for verb_parser in sub.choices.values():
+        verb_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=_DEBUG_HELP)
     return parser
 
 
 def _validate(args: argparse.Namespace) -> int:
     from coupler.case import load_case
+    from coupler.checks import estimate_memory, format_bytes, memory_limit
 
     failures = 0
     for path in args.cases:
         try:
             case = load_case(path, args.overrides)
         except CouplerError as exc:
-            print(f"coupler: error: {exc}", file=sys.stderr)
+            print(f"coupler: error: {_one_line(exc)}", file=sys.stderr)
             failures += 1
             continue
         scene = " + ".join(part for part, on in (("fluid", case.has_fluid), ("grains", case.has_grains)) if on)
         shape = "x".join(str(n) for n in case.domain.shape)
-        print(f"{path}: ok ({case.name}: {scene}, {shape} cells, backend {case.coupling.backend})")
+        est = estimate_memory(case)
+        print(
+            f"{path}: ok ({case.name}: {scene}, {shape} = {est.cells} cells, {est.spheres} spheres, memory about "
+            f"{format_bytes(est.bytes)} of {format_bytes(memory_limit())}, backend {case.coupling.backend})"
+        )
     return 2 if failures else 0
 
 
@@ -98,6 +125,8 @@ def _new(args: argparse.Namespace) -> int:
         else:
             raise CouplerError(f"new: unknown template '{args.template}' (shipped: {', '.join(cases)})")
     dest = args.directory
+    if dest.exists() and not dest.is_dir():
+        raise CouplerError(f"{dest}: exists and is not a folder; choose a new folder")
     if dest.exists() and any(dest.iterdir()):
         raise CouplerError(f"{dest}: folder exists and is not empty; choose a new folder")
     from coupler.case import load_case
@@ -204,9 +233,12 @@ def _doctor(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from coupler.case import load_case
+    from coupler.rundir import check_out_path
     from coupler.runner import run_case
 
+    check_out_path(args.out, args.case)
     case = load_case(args.case, args.overrides)
+    args.loaded_case = case
     summary = run_case(case, args.out, force=args.force)
     print(f"{args.out}: done ({', '.join(f'{k}={v}' for k, v in summary.items() if not isinstance(v, dict | list))})")
     return 0
@@ -218,7 +250,148 @@ def _setup(args: argparse.Namespace) -> int:
     return int(main_setup(list(args.setup_args)))
 
 
-VERBS = {"validate": _validate, "new": _new, "grains": _grains, "doctor": _doctor, "run": _run, "setup": _setup}
+def _repair(args: argparse.Namespace) -> int:
+    from coupler.results import repair_results
+    from coupler.rundir import holder_pid
+
+    target = args.run_dir
+    path = target / "results.h5" if target.is_dir() else target
+    if not path.is_file():
+        raise CouplerError(f"{path}: no results file to repair")
+    pid = holder_pid(path.parent)
+    if pid is not None:
+        raise CouplerError(f"{path.parent}: a running coupler (pid {pid}) is writing this run; repair it after it ends")
+    repaired, frames = repair_results(path)
+    state = "repaired" if repaired else "already closed cleanly, nothing to do"
+    print(f"{path}: {state}; {frames} frames; it opens with h5py.File(path, 'r')")
+    return 0
+
+
+# ----------------------------------------------------------------------------- failures
+
+
+# ``repair`` is registered beside the other verbs; its parser block is in build_parser.
+VERBS = {
+    "validate": _validate,
+    "new": _new,
+    "grains": _grains,
+    "doctor": _doctor,
+    "run": _run,
+    "setup": _setup,
+    "repair": _repair,
+}
+
+
+class Terminated(KeyboardInterrupt):
+    """A catchable signal (SIGTERM, SIGHUP, SIGQUIT) raised into the normal cleanup, as SIGINT is."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+#: Signals turned into :class:`Terminated` (SIGINT raises KeyboardInterrupt).
+CAUGHT_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def signals_raise() -> Iterator[None]:
+    """While inside, SIGTERM/SIGHUP/SIGQUIT raise :class:`Terminated` and SIGINT raises KeyboardInterrupt
+    (also when the parent shell ignored it), so ``with`` blocks and ``finally`` close results.h5."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.getsignal(sig) for sig in (*CAUGHT_SIGNALS, signal.SIGINT)}
+    for sig in CAUGHT_SIGNALS:
+        signal.signal(sig, _raise_terminated)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+
+
+def _one_line(message: object) -> str:
+    return " ".join(str(message).split()) or "(no message)"
+
+
+def _doing(args: argparse.Namespace) -> str:
+    """What the command was doing, for the error line."""
+    verb = args.verb
+    if verb == "run":
+        return f"run {args.case} --out {args.out}"
+    if verb == "validate":
+        return "validate " + " ".join(map(str, args.cases))
+    if verb == "new":
+        return f"new {args.template} {args.directory}"
+    if verb == "grains":
+        return f"grains {args.case or ''}".strip()
+    if verb == "repair":
+        return f"repair {args.run_dir}"
+    return str(verb)
+
+
+def _memory_note(args: argparse.Namespace) -> str:
+    case = getattr(args, "loaded_case", None)
+    if case is None:
+        return ""
+    from coupler.checks import estimate_memory, format_bytes, memory_limit
+
+    est = estimate_memory(case)
+    return (
+        f" (estimated {format_bytes(est.bytes)} for {est.cells} cells and {est.spheres} spheres, "
+        f"of {format_bytes(memory_limit())} allowed)"
+    )
+
+
+def _traceback_file(exc: BaseException) -> Path | None:
+    """Where the full traceback is: the run's run.log (the runner logged it), else a new temporary file."""
+    run_log = getattr(exc, "coupler_run_log", None)
+    if run_log is not None and Path(run_log).is_file():
+        return Path(run_log)
+    try:
+        fd, name = tempfile.mkstemp(prefix="coupler-traceback-", suffix=".log")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write("".join(traceback.format_exception(exc)))
+        return Path(name)
+    except OSError:
+        return None
+
+
+def report_failure(exc: BaseException, args: argparse.Namespace) -> int:
+    """Print the one-line error for ``exc`` and return the exit status."""
+    doing = _doing(args)
+    status = 2
+    if isinstance(exc, ExternalCodeError):
+        line, status = _one_line(exc), 3
+    elif isinstance(exc, CouplerError):
+        line = _one_line(exc)
+    elif isinstance(exc, MemoryError):
+        line = f"{doing}: out of memory{_memory_note(args)}; use a coarser grid or fewer grains"
+    elif isinstance(exc, OSError):
+        where = exc.filename if exc.filename is not None else ""
+        reason = exc.strerror or _one_line(exc)
+        line = f"{doing}: {where}: {reason}" if where else f"{doing}: {reason}"
+    elif type(exc).__module__.startswith("numba"):
+        first = next((ln.strip() for ln in str(exc).splitlines() if "value" in ln.lower()), type(exc).__name__)
+        line = (
+            f"{doing}: a case number is outside what the native kernels take ({_one_line(first)[:160]}); "
+            f"check the very large or very small values in {getattr(args, 'case', 'the case')}"
+        )
+    else:
+        status = 1
+        where = _traceback_file(exc)
+        tail = f"; full traceback in {where}" if where is not None else ""
+        line = f"{doing}: unexpected {type(exc).__name__}: {_one_line(exc)[:300]}{tail}"
+    print(f"coupler: error: {line}", file=sys.stderr)
+    return status
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -233,14 +406,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    try:
-        return VERBS[args.verb](args)
-    except CouplerError as exc:
-        print(f"coupler: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("coupler: interrupted", file=sys.stderr)
-        return 130
+    debug = bool(args.debug) or os.environ.get("COUPLER_DEBUG", "") not in ("", "0")
+    with signals_raise():
+        try:
+            return VERBS[args.verb](args)
+        except Terminated as exc:
+            _close_results()
+            print(f"coupler: stopped by {exc}; results.h5 closed, the frames written so far are kept", file=sys.stderr)
+            return 128 + exc.signum
+        except KeyboardInterrupt:
+            _close_results()
+            print("coupler: interrupted; results.h5 closed, the frames written so far are kept", file=sys.stderr)
+            return 130
+        except Exception as exc:  # noqa: BLE001 - every failure becomes one line and an exit status
+            _close_results()
+            if debug:
+                traceback.print_exc()
+            return report_failure(exc, args)
+
+
+def _close_results() -> None:
+    """Close any results file a failed verb left open (the runner does it too; this covers the rest)."""
+    if "coupler.results" in sys.modules:
+        sys.modules["coupler.results"].close_open_writers()
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import os
+import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +52,9 @@ __all__ = [
     "write_rectilinear_vtr",
     "PvdSeries",
     "BODY_SERIES",
+    "close_open_writers",
+    "repair_results",
+    "opens_plainly",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -66,6 +70,8 @@ BODY_SERIES = {
     "contact_force": 3,
 }
 VECTOR_FIELDS = ("velocity", "vorticity")
+#: Writers whose file is open: closed by :func:`close_open_writers` when a run stops on an error or a signal.
+_OPEN_WRITERS: weakref.WeakSet[ResultsWriter] = weakref.WeakSet()
 
 
 @dataclass(frozen=True)
@@ -190,6 +196,7 @@ class ResultsWriter:
         f.flush()
         self.frames = 0
         self.fluid_frames = 0
+        _OPEN_WRITERS.add(self)
 
     # -- frames ------------------------------------------------------------------------
     def write_frame(
@@ -281,9 +288,13 @@ class ResultsWriter:
         self._file.flush()
 
     def close(self) -> None:
+        """Flush and close; after this the file opens with plain ``h5py.File(path, "r")``."""
+        _OPEN_WRITERS.discard(self)
         if self._file.id.valid:
-            self._file.flush()
-            self._file.close()
+            try:
+                self._file.flush()
+            finally:
+                self._file.close()
 
     def __enter__(self) -> ResultsWriter:
         return self
@@ -469,3 +480,82 @@ class PvdSeries:
             '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
             f"<Collection>\n{body}</Collection>\n</VTKFile>\n",
         )
+
+
+# --------------------------------------------------------------------------- crash recovery
+
+
+def close_open_writers() -> int:
+    """Close every :class:`ResultsWriter` still open (a run stopped by an error or a signal).
+
+    Returns the number closed. Each file is then marked closed and opens without SWMR.
+    """
+    closed = 0
+    for writer in list(_OPEN_WRITERS):
+        try:
+            writer.close()
+            closed += 1
+        except (OSError, RuntimeError, ValueError):
+            _OPEN_WRITERS.discard(writer)
+    return closed
+
+
+def opens_plainly(path: str | Path) -> bool:
+    """True if ``h5py.File(path, "r")`` opens the file (it is not marked open for writing)."""
+    try:
+        with h5py.File(path, "r"):
+            return True
+    except OSError:
+        return False
+
+
+def _copy_attrs(src: h5py.AttributeManager, dst: h5py.AttributeManager) -> None:
+    for key, value in src.items():
+        dst[key] = value
+
+
+def repair_results(path: str | Path) -> tuple[bool, int]:
+    """Make a crashed run's ``results.h5`` open with plain h5py, with h5py alone (no h5clear).
+
+    A run killed while writing leaves the file flagged "open for write (SWMR)"; only an SWMR
+    reader opens it. This reads it that way, copies every group, dataset and attribute into
+    ``results.h5.repair-tmp`` (cutting the per-frame series to the frames whose time was
+    written), checks that the copy opens plainly and then replaces the file with it.
+
+    Returns
+    -------
+    (repaired, frames) : (bool, int)
+        ``repaired`` is False when the file already opened plainly (nothing was changed).
+    """
+    path = Path(path)
+    if opens_plainly(path):
+        with h5py.File(path, "r") as f:
+            return False, int(f["time"].shape[0]) if "time" in f else 0
+    tmp = path.with_name(path.name + ".repair-tmp")
+    tmp.unlink(missing_ok=True)
+    with h5py.File(path, "r", libver="latest", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
+        frames = int(src["time"].shape[0]) if "time" in src else 0
+        _copy_attrs(src.attrs, dst.attrs)
+
+        def copy(name: str, obj: h5py.Group | h5py.Dataset) -> None:
+            if isinstance(obj, h5py.Group):
+                _copy_attrs(obj.attrs, dst.require_group(name).attrs)
+                return
+            data = obj[...]
+            if name.startswith("bodies/") and name.split("/", 1)[1] in BODY_SERIES:
+                data = data[:frames]
+            elif name.startswith("fluid/") and name != "fluid/time" and obj.ndim >= 4:
+                data = data[: src["fluid/time"].shape[0]]
+            layout: dict[str, object] = {}
+            if data.ndim and obj.chunks is not None:
+                layout = {"maxshape": (None, *data.shape[1:]), "chunks": obj.chunks,
+                          "compression": obj.compression, "compression_opts": obj.compression_opts}
+            ds = dst.create_dataset(name, data=data, **layout)
+            _copy_attrs(obj.attrs, ds.attrs)
+
+        src.visititems(copy)
+    if not opens_plainly(tmp):
+        tmp.unlink(missing_ok=True)
+        raise OSError(f"{path}: the repaired copy does not open; the original is left as it was")
+    os.replace(tmp, path)
+    return True, frames

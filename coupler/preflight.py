@@ -1,0 +1,75 @@
+"""The cheap checks :func:`coupler.runner.run_case` makes before the run folder exists.
+
+A refusal here leaves nothing behind, so a corrected case reruns without ``--force``:
+the memory estimate, the external programs the chosen engines need, and the native DEM's
+initial state (overlaps beyond 1 % of the smaller radius, grains outside the domain or in
+a wall, the DEM step and the step count), which is built once more by the engine itself.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from coupler.checks import check_memory
+from coupler.errors import CaseError, ExternalCodeError
+
+__all__ = ["preflight", "CHECKS", "MAX_DEM_STEPS"]
+
+#: A DEM run of more steps cannot finish (and its step count overflows the kernels' integers).
+MAX_DEM_STEPS = 1e12
+
+
+def _openfoam(case: Any) -> None:
+    from coupler.foam import runner
+
+    if not runner.have_openfoam():
+        raise ExternalCodeError(
+            f"{case.source_path}: coupling.fluid: OpenFOAM is not installed ({runner.FOAM_BASHRC} or interFoam "
+            "missing); install it with `coupler setup` or run the native fluid"
+        )
+
+
+def _liggghts(case: Any) -> None:
+    import ctypes
+
+    from coupler.liggghts.library import LIBRARY_NAME
+
+    try:
+        ctypes.CDLL(LIBRARY_NAME)
+    except OSError as exc:
+        raise ExternalCodeError(
+            f"{case.source_path}: coupling.dem: LIGGGHTS cannot be loaded ({exc}); install the Debian packages "
+            "liggghts libliggghts-dev (`coupler setup`) or run the native DEM"
+        ) from None
+
+
+def _native_dem(case: Any) -> None:
+    from coupler.native.dem.model import DemModel
+    from coupler.native.dem.run import dem_time_step
+
+    model = DemModel.from_case(case)  # refuses overlaps, grains outside the box or in a wall
+    dt = dem_time_step(case, model)
+    steps = case.time.end / dt if dt > 0 else math.inf
+    if not steps <= MAX_DEM_STEPS:
+        key = "time.dem_dt" if case.time.dem_dt is not None else "contact.normal_stiffness"
+        raise CaseError(
+            f"{case.source_path}: {key}: the DEM step {dt:.4g} s (contact duration {model.contact_duration():.4g} s) "
+            f"gives {steps:.4g} steps over time.end = {case.time.end:g} s, above {MAX_DEM_STEPS:.0e}; "
+            "the run cannot finish (lower the stiffness or time.end)"
+        )
+
+
+#: Engine name -> its check (engines without an entry need none).
+CHECKS: dict[str, Callable[[Any], None]] = {"openfoam": _openfoam, "liggghts": _liggghts, "native_dem": _native_dem}
+
+
+def preflight(case: Any) -> None:
+    """Run every cheap check of ``case``'s engines; raise the first refusal (one line)."""
+    check_memory(case)
+    if case.has_fluid and case.coupling.fluid_engine == "openfoam":
+        CHECKS["openfoam"](case)
+    if case.has_grains:
+        engine = case.coupling.dem_engine
+        CHECKS["native_dem" if engine == "native" else engine](case)
