@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
+from coupler.checks import check_finite
 from coupler.errors import CouplerError
 from coupler.native.fluid import FluidModel
 from coupler.native.free_surface import box_fraction_ccc
@@ -133,6 +134,11 @@ def run_fluid(case: Any, out_dir: str | Path) -> dict[str, Any]:
 
     def write(t: float) -> None:
         snapshot = _snapshot(model, fields)
+        # A NaN or inf ends the run before the snapshot is written (the earlier ones are kept).
+        velocity = snapshot["velocity"] if "velocity" in snapshot else model.cell_velocity()
+        for name, value in (("fluid velocity", velocity), ("fluid pressure", model.p_ccc),
+                            ("water fraction", model.alpha_ccc)):
+            check_finite(name, value, t, model.steps)
         writer.write_fluid(t, snapshot)
         writer.write_frame(t)
         if pvd is not None:

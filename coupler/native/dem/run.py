@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from coupler.checks import check_finite
 from coupler.errors import CaseError
 from coupler.results import BodiesMeta, PvdSeries, ResultsWriter, write_spheres_vtp
 
@@ -81,6 +82,11 @@ def run_dem(case: Any, out_dir: str | Path) -> dict[str, Any]:
                        contacts=case.output.contacts) as writer:
 
         def frame(k: int) -> None:
+            # A NaN or inf ends the run here, before the frame is written: results.h5 keeps the finite frames.
+            for name, value in (("grain position", model.position), ("grain velocity", model.velocity),
+                                ("grain angular velocity", model.omega), ("grain quaternion", model.quaternion),
+                                ("grain contact force", model.contact_force)):
+                check_finite(name, value, model.time, k * per_frame)
             contacts = model.contacts() if case.output.contacts else None
             writer.write_frame(model.time, contacts=contacts, position=model.unwrapped_position,
                                quaternion=model.quaternion, velocity=model.velocity, omega=model.omega,

@@ -1,0 +1,310 @@
+"""Bad inputs through the real CLI: exit 2 (3 for a missing external code), one stderr line naming
+the key or path, no traceback, and no file outside ``--out`` changed (listing before and after).
+
+Each input is what a careless or hostile user types; every refusal here is validation-level
+(nothing is simulated), so the whole folder stays fast.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from reliability_helpers import listing, run_cli
+
+from coupler.rundir import MARKER, RunLock
+
+PAIR = "cases/collision_pair.toml"
+POUR = "cases/bed_pour.toml"
+DAM = "cases/dam_break.toml"
+CHANNEL = "cases/open_channel.toml"
+BAD = "cases/bad.toml"
+
+
+@dataclass
+class Bad:
+    id: str
+    argv: list[str]
+    needles: tuple[str, ...]
+    code: int = 2
+    edit: tuple[str, str, str] | None = None  # (source case, old text, new text) -> cases/bad.toml
+    prepare: Callable[[Path], None] | None = None
+    out: str | None = None  # the --out of the command (its contents may change)
+    keep: tuple[str, ...] = field(default=())  # files that must still hold their text afterwards
+
+
+def validate(case: str, *sets: str) -> list[str]:
+    return ["validate", case, *(item for s in sets for item in ("--set", s))]
+
+
+def run(case: str, out: str = "runs/x", *sets: str, force: bool = False) -> list[str]:
+    argv = ["run", case, "--out", out, *(item for s in sets for item in ("--set", s))]
+    return [*argv, "--force"] if force else argv
+
+
+def _symlink(work: Path) -> None:
+    (work / "runs").mkdir()
+    (work / "link").symlink_to(work / "runs")
+
+
+def _marked_locked(work: Path) -> None:
+    folder = work / "busy"
+    folder.mkdir()
+    (folder / MARKER).write_text("{}\n")
+    (folder / "results.h5").write_text("a running job's frames")
+    _LOCKS.append(RunLock(folder).acquire())
+
+
+def _marked(work: Path) -> None:
+    folder = work / "old"
+    folder.mkdir()
+    (folder / MARKER).write_text("{}\n")
+    (folder / "results.h5").write_text("an earlier run")
+
+
+def _dir_as_case(work: Path) -> None:
+    (work / "dir.toml").mkdir()
+
+
+def _binary_case(work: Path) -> None:
+    (work / "binary.toml").write_bytes(b"\xff\xfe\x00garbage")
+
+
+def _repairable(work: Path) -> None:
+    (work / "done").mkdir()
+
+
+_LOCKS: list[RunLock] = []
+
+BAD_INPUTS = [
+    # ------------------------------------------------------------ non-finite numbers (file and --set)
+    Bad("upper-inf-file", validate(BAD), ("bad.toml:6", "domain.upper[0]", "finite"),
+        edit=(PAIR, "upper = [0.4, 0.2, 0.2]", "upper = [inf, 0.2, 0.2]")),
+    Bad("time-end-inf", validate(PAIR, "time.end=inf"), ("time.end", "finite")),
+    Bad("time-end-nan-file", validate(BAD), ("time.end", "finite"), edit=(PAIR, "end = 0.04", "end = nan")),
+    Bad("water-density-inf", validate(DAM, "fluids.water.density=inf"), ("fluids.water.density", "finite")),
+    Bad("water-viscosity-nan", validate(DAM, "fluids.water.viscosity=nan"), ("fluids.water.viscosity", "finite")),
+    Bad("grain-velocity-nan", validate(POUR, "grains.initial_velocity=[nan, 0.0, 0.0]"),
+        ("grains.initial_velocity[0]", "finite")),
+    Bad("body-velocity-inf-file", validate(BAD), ("grains.bodies[0].velocity[0]", "finite"),
+        edit=(PAIR, "velocity = [1.0, 0.0, 0.0]", "velocity = [inf, 0.0, 0.0]")),
+    Bad("gravity-nan", validate(PAIR, "domain.gravity=[0.0, 0.0, nan]"), ("domain.gravity[2]", "finite")),
+    Bad("gravity-minus-inf-run", run(PAIR, "runs/g", "domain.gravity=[0.0, 0.0, -inf]"),
+        ("domain.gravity[2]", "finite"), out="runs/g"),
+    Bad("stiffness-inf", validate(PAIR, "contact.normal_stiffness=inf"), ("contact.normal_stiffness", "finite")),
+    Bad("fluid-velocity-nan", validate(DAM, "fluid.initial_velocity=[nan, 0.0, 0.0]"),
+        ("fluid.initial_velocity[0]", "finite")),
+    Bad("cell-size-inf", validate(DAM, "domain.cell_size=inf"), ("domain.cell_size", "finite")),
+    Bad("interval-nan", validate(DAM, "output.interval=nan"), ("output.interval", "finite")),
+    Bad("inflow-velocity-inf", validate(CHANNEL, "boundaries.x_min.velocity=inf"),
+        ("boundaries.x_min.velocity", "finite")),
+    Bad("diameter-minus-inf", validate(POUR, "grains.classes[0].diameter=-inf"),
+        ("grains.classes[0].diameter", "finite")),
+    Bad("fixed-dt-nan", validate(DAM, "time.dt=nan"), ("time.dt", "finite")),
+    Bad("friction-inf", validate(PAIR, "contact.friction=inf"), ("contact.friction", "finite")),
+    Bad("max-velocity-inf", validate(DAM, "fluid.max_velocity=inf"), ("fluid.max_velocity", "finite")),
+    Bad("hydrograph-inf", validate(CHANNEL, 'boundaries.x_min={type="inflow", depth=0.1, '
+                                            "hydrograph=[[0.0, 0.1], [1.0, inf]]}"),
+        ("boundaries.x_min.hydrograph[1][1]", "finite")),
+    # ------------------------------------------------------------ counts and sizes beyond this machine
+    Bad("count-int64-max", validate(POUR, f"grains.count={2**63 - 1}"), ("grains.count", "this machine allows")),
+    Bad("count-float", validate(POUR, "grains.count=1e20"), ("grains.count", "must be an integer")),
+    Bad("count-beyond-int64", validate(POUR, "grains.count=99999999999999999999"),
+        ("grains.count", "64-bit")),
+    Bad("iterations-beyond-int64", validate(DAM, f"fluid.pressure_max_iterations={2**64}"),
+        ("fluid.pressure_max_iterations", "64-bit")),
+    Bad("fine-grid-memory", validate(DAM, "domain.cell_size=0.00005"), ("domain.cell_size", "cells")),
+    Bad("huge-grid-run", run(DAM, "runs/huge", "domain.cell_size=0.00005"), ("domain.cell_size", "needs about"),
+        out="runs/huge"),
+    Bad("stiffness-1e300-run", run(PAIR, "runs/stiff", "contact.normal_stiffness=1e300"),
+        ("contact.normal_stiffness", "steps"), out="runs/stiff"),
+    Bad("bed-layers", validate(CHANNEL, "bed.layers=11"), ("bed.layers", "<= 10")),
+    # ------------------------------------------------------------ frame limit
+    Bad("interval-1e-9", validate(DAM, "output.interval=1e-9"), ("output.interval", "output.max_frames")),
+    Bad("interval-1e-5", run(DAM, "runs/frames", "output.interval=1e-5"), ("output.interval", "3e+04 frames"),
+        out="runs/frames"),
+    Bad("max-frames-zero", validate(DAM, "output.max_frames=0"), ("output.max_frames", ">= 1")),
+    Bad("max-frames-lowered", validate(DAM, "output.max_frames=10"), ("output.interval", "max_frames = 10")),
+    # ------------------------------------------------------------ regions and beds outside the domain
+    Bad("water-region-outside", validate(DAM, "fluid.water_region={lower=[5.0, 0.0, 0.0], upper=[6.0, 0.005, 0.2]}"),
+        ("fluid.water_region", "outside the domain")),
+    Bad("water-region-above-file", validate(BAD), ("bad.toml:11", "fluid.water_region", "z range"),
+        edit=(DAM, "upper = [0.1, 0.005, 0.2]", "upper = [0.1, 0.005, 3.0]")),
+    Bad("bed-above-domain", validate(DAM, 'bed.type="flat"', "bed.elevation=1.0"), ("bed.elevation", "domain height")),
+    Bad("bed-below-domain", validate(DAM, 'bed.type="flat"', "bed.elevation=-0.5"), ("bed.elevation",)),
+    Bad("bed-thicker-than-domain", validate(CHANNEL, "bed.grain_diameter=0.25"), ("bed.elevation", "0..0.25")),
+    Bad("grain-region-outside", validate(POUR, "grains.region={lower=[2.0, 0.0, 0.0], upper=[3.0, 0.5, 1.0]}"),
+        ("grains.region", "outside the domain")),
+    # ------------------------------------------------------------ strings that could reach engine inputs
+    Bad("name-newline-shell", validate(PAIR, 'name="pair\\nshell touch /tmp/owned"'), ("name", "letters, digits")),
+    Bad("name-macro", validate(PAIR, 'name="${HOME}"'), ("name", "letters, digits")),
+    Bad("name-include", validate(PAIR, 'name="#include \\"/etc/passwd\\""'), ("name",)),
+    Bad("name-quote", validate(PAIR, "name=\"a'b\""), ("name",)),
+    Bad("name-empty", validate(PAIR, 'name=""'), ("name",)),
+    Bad("name-too-long", validate(PAIR, f'name="{"a" * 65}"'), ("name",)),
+    Bad("name-ampersand-file", validate(BAD), ("bad.toml:1", "name"), edit=(PAIR, 'name = "collision_pair"',
+                                                                             'name = "pair &"')),
+    Bad("class-name-newline", validate(PAIR, 'grains.classes[0].name="D50\\nrun 1"'), ("grains.classes[0].name",)),
+    Bad("body-class-semicolon", validate(PAIR, 'grains.bodies[0].class="D50; shell ls"'),
+        ("grains.bodies[0].class",)),
+    Bad("description-newline", validate(PAIR, 'description="one\\nshell touch x"'), ("description", "one line")),
+    Bad("description-bell", validate(PAIR, 'description="ring \\u0007"'), ("description",)),
+    Bad("description-too-long", validate(PAIR, f'description="{"x" * 2001}"'), ("description", "2000")),
+    # ------------------------------------------------------------ --out that must never be written or replaced
+    Bad("out-empty", ["run", PAIR, "--out", "", "--force"], ("--out", "empty")),
+    Bad("out-cwd", ["run", PAIR, "--out", ".", "--force"], ("current directory",)),
+    Bad("out-parent-of-cwd", ["run", PAIR, "--out", "..", "--force"], ("parent of the current directory",)),
+    Bad("out-case-folder", ["run", "proj/case.toml", "--out", "proj", "--force"], ("proj", "case file"),
+        keep=("proj/thesis_chapter.txt",)),
+    Bad("out-parent-of-case", ["run", "cases/sub/c.toml", "--out", "cases", "--force"], ("cases", "parent of"),
+        prepare=lambda w: ((w / "cases" / "sub").mkdir(), (w / "cases" / "sub" / "c.toml").write_text(
+            (w / PAIR).read_text()))),
+    Bad("out-regular-file", run(PAIR, "notes.txt", force=True), ("notes.txt", "not a folder"),
+        keep=("notes.txt",)),
+    Bad("out-symlink", run(PAIR, "link", force=True), ("link", "symlink"), prepare=_symlink),
+    Bad("out-user-folder-forced", run(PAIR, "proj", force=True), ("proj", MARKER),
+        keep=("proj/thesis_chapter.txt", "proj/case.toml")),
+    Bad("out-run-folder-unforced", run(PAIR, "old"), ("old", "--force"), prepare=_marked, keep=("old/results.h5",)),
+    Bad("out-locked", run(PAIR, "busy", force=True), ("busy", f"pid {os.getpid()}"), prepare=_marked_locked,
+        keep=("busy/results.h5",)),
+    Bad("out-through-file", run(PAIR, "notes.txt/run"), ("notes.txt/run", "Not a directory")),
+    Bad("out-name-too-long", run(PAIR, "r" * 300), ("r" * 20, "too long")),
+    Bad("out-under-proc", run(PAIR, "/proc/coupler-run"), ("/proc/coupler-run",)),
+    # ------------------------------------------------------------ run-time refusals: nothing left behind
+    Bad("overlap", run(PAIR, "runs/overlap", "grains.bodies[1].position=[0.16, 0.1, 0.1]"), ("overlap",),
+        out="runs/overlap"),
+    Bad("body-outside", run(PAIR, "runs/outside", "grains.bodies[1].position=[3.0, 0.1, 0.1]"),
+        ("grains.bodies[1].position", "outside"), out="runs/outside"),
+    Bad("body-in-bed", run(PAIR, "runs/wall", 'bed.type="flat"', "bed.elevation=0.09"),
+        ("grains", "wall"), out="runs/wall"),
+    Bad("dem-dt-too-large", run(PAIR, "runs/dt", "time.dem_dt=0.001"), ("time.dem_dt", "t_c/20"), out="runs/dt"),
+    # ------------------------------------------------------------ refusals of the case loader and --set
+    Bad("set-no-equals", validate(PAIR, "time.end"), ("--set time.end", "KEY=VALUE")),
+    Bad("set-empty-key", validate(PAIR, "=3"), ("--set =3", "empty key")),
+    Bad("set-malformed-path", validate(PAIR, "time..end=1"), ("malformed key path",)),
+    Bad("set-no-list-item", validate(PAIR, "grains.classes[5].diameter=0.1"), ("grains.classes[5]", "no such list")),
+    Bad("set-not-a-table", validate(PAIR, "name.x=1"), ("name", "not a table")),
+    Bad("no-case-file", validate("cases/none.toml"), ("cases/none.toml", "no such case file")),
+    Bad("case-is-folder", validate("dir.toml"), ("dir.toml", "cannot read"), prepare=_dir_as_case),
+    Bad("case-binary", validate("binary.toml"), ("binary.toml", "cannot read"), prepare=_binary_case),
+    Bad("toml-syntax", validate(BAD), ("bad.toml", "TOML syntax"), edit=(PAIR, "[time]", "[time")),
+    Bad("unknown-key", validate(PAIR, "time.ends=1.0"), ("time.ends", "unknown key")),
+    Bad("missing-key-file", validate(BAD), ("bad.toml", "time.end", "required"), edit=(PAIR, "end = 0.04", "")),
+    Bad("inflow-two-values", validate(CHANNEL, "boundaries.x_min.discharge=0.1"),
+        ("boundaries.x_min", "exactly one of")),
+    Bad("hydrograph-decreasing", validate(CHANNEL, 'boundaries.x_min={type="inflow", depth=0.1, '
+                                                   "hydrograph=[[1.0, 0.1], [0.5, 0.2]]}"), ("increasing time",)),
+    Bad("periodic-one-side", validate(DAM, 'boundaries.x_min={type="periodic"}'), ("x_min and x_max",)),
+    Bad("atmosphere-floor", validate(DAM, 'boundaries.z_min={type="atmosphere"}'), ("z_min cannot be atmosphere",)),
+    Bad("bed-grains-no-diameter", validate(DAM, 'bed.type="grains"'), ("bed", "grain_diameter")),
+    Bad("axes-missing", validate(POUR, 'grains.classes[0].shape="axes"'), ("grains.classes[0]", "needs axes")),
+    Bad("axes-order", validate(POUR, 'grains.classes[0].shape="axes"', "grains.classes[0].axes=[0.5, 1.0, 0.2]"),
+        ("a >= b >= c",)),
+    Bad("spheres-missing", validate(POUR, 'grains.classes[0].shape="spheres"'), ("needs spheres",)),
+    Bad("class-names-unique", validate(POUR, 'grains.classes[1].name="D40"'), ("unique",)),
+    Bad("explicit-with-count", validate(PAIR, "grains.count=3"), ("placement 'explicit' takes no count",)),
+    Bad("body-unknown-class", validate(PAIR, 'grains.bodies[0].class="D90"'), ("body class 'D90'",)),
+    Bad("count-and-height", validate(POUR, "grains.packing_height=0.2"), ("exactly one of count",)),
+    Bad("quaternion-not-unit", validate(PAIR, "grains.bodies[0].quaternion=[1.0, 1.0, 0.0, 0.0]"),
+        ("grains.bodies[0]", "quaternion must be unit")),
+    Bad("free-surface-no-water", validate(BAD), ("a free surface needs water_depth",),
+        edit=(DAM, "water_region = { lower = [0.0, 0.0, 0.0], upper = [0.1, 0.005, 0.2] }", "")),
+    Bad("water-depth-too-deep", validate(CHANNEL, "fluid.water_depth=0.5"), ("fluid.water_depth", "domain height")),
+    Bad("interval-beyond-end", validate(PAIR, "output.interval=1.0"), ("output.interval", "exceeds time.end")),
+    Bad("box-not-whole-cells", validate(PAIR, "domain.cell_size=0.03"), ("domain", "whole number of cells")),
+    Bad("box-inverted", validate(PAIR, "domain.lower=[1.0, 0.0, 0.0]"), ("domain", "must be > lower")),
+    Bad("outflow-with-free-surface-inflow", validate(CHANNEL, 'boundaries.x_min={type="inflow", velocity=1.0}'),
+        ("boundaries.x_min", "needs depth")),
+    Bad("no-scene", validate(BAD), ("bad.toml", "needs [fluid], [grains]"), prepare=lambda w: (w / BAD).write_text(
+        'name = "empty"\n[domain]\nupper = [1.0, 1.0, 1.0]\ncell_size = 0.1\n[time]\nend = 1.0\n')),
+    # ------------------------------------------------------------ other verbs
+    Bad("new-unknown-template", ["new", "no_such_case", "fresh"], ("no_such_case", "unknown template")),
+    Bad("new-into-file", ["new", "dam_break", "notes.txt"], ("notes.txt", "not a folder"), keep=("notes.txt",)),
+    Bad("new-into-user-folder", ["new", "dam_break", "proj"], ("proj", "not empty"),
+        keep=("proj/case.toml",)),
+    Bad("grains-no-grains", ["grains", DAM], ("grains", "no grains")),
+    Bad("repair-no-results", ["repair", "done"], ("done/results.h5", "no results file"), prepare=_repairable),
+]
+
+
+def _keep_texts(work: Path, names: tuple[str, ...]) -> dict[str, str]:
+    return {name: (work / name).read_text() for name in names}
+
+
+@pytest.mark.parametrize("bad", BAD_INPUTS, ids=[b.id for b in BAD_INPUTS])
+def test_bad_input_is_one_line_and_changes_nothing(bad: Bad, work: Path, capsys) -> None:
+    if bad.edit is not None:
+        source, old, new = bad.edit
+        text = (work / source).read_text()
+        assert old in text, f"{bad.id}: the edit does not apply"
+        (work / BAD).write_text(text.replace(old, new, 1))
+    if bad.prepare is not None:
+        bad.prepare(work)
+    out = (work / bad.out) if bad.out else None
+    existed = out is not None and out.exists()
+    before = listing(work, skip=out)
+    kept = _keep_texts(work, bad.keep)
+    try:
+        result = run_cli(bad.argv, capsys)
+    finally:
+        while _LOCKS:
+            _LOCKS.pop().release()
+    assert result.code == bad.code, result.err
+    assert len(result.lines) == 1, result.err
+    line = result.lines[0]
+    assert line.startswith("coupler: error: ")
+    for needle in bad.needles:
+        assert needle in line, f"{needle!r} not in {line!r}"
+    assert "Traceback" not in result.err + result.out
+    assert listing(work, skip=out) == before
+    assert _keep_texts(work, bad.keep) == kept
+    if out is not None and not existed:
+        assert not out.exists(), f"{bad.id}: a refused run left {out} behind"
+
+
+def test_at_least_sixty_bad_inputs() -> None:
+    assert len(BAD_INPUTS) >= 60
+    assert len({b.id for b in BAD_INPUTS}) == len(BAD_INPUTS)
+
+
+def test_ten_billion_cells_refused_within_a_second(work: Path, capsys) -> None:
+    started = time.perf_counter()
+    result = run_cli(validate(DAM, "domain.upper=[100.0, 10.0, 10.0]", "domain.cell_size=0.01",
+                              "fluid.water_region={lower=[0.0, 0.0, 0.0], upper=[1.0, 1.0, 1.0]}"), capsys)
+    elapsed = time.perf_counter() - started
+    assert result.code == 2 and len(result.lines) == 1
+    assert "1e+10 cells" in result.lines[0] and "domain.cell_size" in result.lines[0]
+    assert elapsed < 1.0, f"took {elapsed:.2f} s"
+
+
+def test_validate_prints_estimate_and_counts(work: Path, capsys) -> None:
+    result = run_cli(validate(PAIR), capsys)
+    assert result.code == 0
+    assert "40x20x20 = 16000 cells, 2 spheres, memory about" in result.out
+
+
+def test_missing_openfoam_is_refused_before_the_run_folder(work: Path, capsys, monkeypatch) -> None:
+    from coupler.foam import runner as foam_runner
+
+    monkeypatch.setattr(foam_runner, "have_openfoam", lambda: False)
+    before = listing(work)
+    result = run_cli(run(DAM, "runs/foam", 'coupling.fluid="openfoam"'), capsys)
+    assert result.code == 3, result.err
+    assert len(result.lines) == 1 and "OpenFOAM is not installed" in result.lines[0]
+    assert "coupling.fluid" in result.lines[0]
+    assert listing(work) == before and not (work / "runs").exists()
+
+
+def test_missing_liggghts_is_refused_before_the_run_folder(work: Path, capsys, monkeypatch) -> None:
+    from coupler.liggghts import library
+
+    monkeypatch.setattr(library, "LIBRARY_NAME", "libno-such-liggghts.so.3")
+    before = listing(work)
+    result = run_cli(run(PAIR, "runs/lig", 'coupling.dem="liggghts"'), capsys)
+    assert result.code == 3, result.err
+    assert len(result.lines) == 1 and "LIGGGHTS cannot be loaded" in result.lines[0]
+    assert listing(work) == before and not (work / "runs").exists()
