@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.errors import CaseError, CouplerError
+from coupler.signals import raise_pending
 
 __all__ = [
     "NonFiniteStateError",
@@ -75,6 +76,7 @@ def check_finite(name: str, array: npt.ArrayLike, time: float, step: int) -> Non
         ``non-finite grain velocity at t = 0.012 s (step 480): 6 of 6 values are NaN or inf
         (first at index (0, 0))``.
     """
+    raise_pending()
     values = np.asarray(array)
     if values.size == 0 or values.dtype.kind not in "fc":
         return

@@ -15,7 +15,6 @@ cleanup, so ``results.h5`` is closed and opens with plain h5py).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import os
 import platform
@@ -25,10 +24,11 @@ import subprocess
 import sys
 import tempfile
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from coupler.errors import CouplerError, ExternalCodeError
+from coupler.signals import Terminated, pending_signal, signals_raise
 
 __all__ = ["main", "build_parser", "shipped_cases"]
 
@@ -282,42 +282,6 @@ VERBS = {
 }
 
 
-class Terminated(KeyboardInterrupt):
-    """A catchable signal (SIGTERM, SIGHUP, SIGQUIT) raised into the normal cleanup, as SIGINT is."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-#: Signals turned into :class:`Terminated` (SIGINT raises KeyboardInterrupt).
-CAUGHT_SIGNALS = (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
-
-
-def _raise_terminated(signum: int, frame: object) -> None:
-    raise Terminated(signum)
-
-
-@contextlib.contextmanager
-def signals_raise() -> Iterator[None]:
-    """While inside, SIGTERM/SIGHUP/SIGQUIT raise :class:`Terminated` and SIGINT raises KeyboardInterrupt
-    (also when the parent shell ignored it), so ``with`` blocks and ``finally`` close results.h5."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.getsignal(sig) for sig in (*CAUGHT_SIGNALS, signal.SIGINT)}
-    for sig in CAUGHT_SIGNALS:
-        signal.signal(sig, _raise_terminated)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
-
-
 def _one_line(message: object) -> str:
     return " ".join(str(message).split()) or "(no message)"
 
@@ -410,19 +374,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     with signals_raise():
         try:
             return VERBS[args.verb](args)
-        except Terminated as exc:
+        except KeyboardInterrupt as exc:  # Terminated (any caught signal) or a bare KeyboardInterrupt
             _close_results()
-            print(f"coupler: stopped by {exc}; results.h5 closed, the frames written so far are kept", file=sys.stderr)
-            return 128 + exc.signum
-        except KeyboardInterrupt:
-            _close_results()
-            print("coupler: interrupted; results.h5 closed, the frames written so far are kept", file=sys.stderr)
-            return 130
+            return _stopped(exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
         except Exception as exc:  # noqa: BLE001 - every failure becomes one line and an exit status
             _close_results()
+            signum = pending_signal()
+            if signum is not None:  # the signal's exception surfaced through compiled code as another error
+                return _stopped(signum)
             if debug:
                 traceback.print_exc()
             return report_failure(exc, args)
+
+
+def _stopped(signum: int) -> int:
+    name = signal.Signals(signum).name
+    print(f"coupler: stopped by {name}; results.h5 closed, the frames written so far are kept", file=sys.stderr)
+    return 128 + int(signum)
 
 
 def _close_results() -> None:

@@ -43,6 +43,8 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
+from coupler.signals import raise_pending
+
 __all__ = [
     "BodiesMeta",
     "FluidMeta",
@@ -211,6 +213,7 @@ class ResultsWriter:
 
         ``contacts`` = (body_pair (M, 2), force (M, 3), point (M, 3)) when the writer stores contacts.
         """
+        raise_pending()  # a signal whose exception was dropped stops the run here (coupler.signals)
         f = self._file
         unknown = set(series) - set(BODY_SERIES)
         if unknown:
@@ -259,6 +262,7 @@ class ResultsWriter:
 
     def write_fluid(self, time: float, fields: Mapping[str, npt.ArrayLike]) -> None:
         """Append one fluid snapshot (cell-centred arrays, vectors with a last axis of 3)."""
+        raise_pending()
         if self._fluid is None:
             raise ValueError("this run stores no fluid snapshots")
         g = self._file["fluid"]

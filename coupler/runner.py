@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import signal
 import time
 from collections.abc import Callable
 from importlib import import_module
@@ -29,6 +30,7 @@ from coupler.errors import CaseError, CouplerError
 from coupler.preflight import preflight
 from coupler.results import close_open_writers
 from coupler.rundir import MARKER, RunLock, create_run_dir
+from coupler.signals import pending_signal
 
 __all__ = ["run_case", "engine_for", "prepare_run_dir", "ENGINES"]
 
@@ -113,6 +115,10 @@ def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, 
         log.error("run stopped by %s; the frames written so far are kept", str(exc) or "SIGINT")
         raise
     except Exception as exc:
+        signum = pending_signal()
+        if signum is not None:  # a signal's exception that surfaced through compiled code (coupler.signals)
+            log.error("run stopped by %s; the frames written so far are kept", signal.Signals(signum).name)
+            raise
         log.exception("run failed")
         exc.coupler_run_log = out / "run.log"  # type: ignore[attr-defined]
         raise
