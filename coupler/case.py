@@ -109,6 +109,20 @@ class Domain(_Model):
     upper: Vector3
     cell_size: tuple[PositiveFloat, PositiveFloat, PositiveFloat]
     gravity: Vector3 = (0.0, 0.0, -9.81)
+    slope: Annotated[float, Strict(), Field(ge=0.0, le=0.5)] | None = None
+
+    @property
+    def tilted_gravity(self) -> tuple[float, float, float]:
+        """Gravity (m/s2) with the bed slope: ``|g| (sin t, 0, -cos t)``, ``tan t = slope``.
+
+        A flume tilted by ``t`` is computed in the bed's frame (x along the bed, z normal to
+        it), so the slope enters as a downstream component of gravity.
+        """
+        if self.slope is None:
+            return tuple(self.gravity)  # type: ignore[return-value]
+        g = math.sqrt(sum(v * v for v in self.gravity))
+        t = math.atan(self.slope)
+        return (g * math.sin(t), 0.0, -g * math.cos(t))
 
     @model_validator(mode="before")
     @classmethod
@@ -124,6 +138,11 @@ class Domain(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> Domain:
+        if self.slope is not None:
+            g = self.gravity
+            if g[0] != 0.0 or g[1] != 0.0 or not g[2] < 0.0:
+                raise ValueError("domain.slope tilts a vertical gravity = [0, 0, -g]; give one or the other")
+            object.__setattr__(self, "gravity", self.tilted_gravity)
         for axis in range(3):
             length = self.upper[axis] - self.lower[axis]
             if not length > 0:
@@ -358,6 +377,19 @@ class ExplicitBody(_Model):
         return self
 
 
+class InitialRun(_Model):
+    """Grains taken from a frame of an earlier run (``grains.initial``).
+
+    ``run``: the run folder (or its ``results.h5``), relative to the case file's folder;
+    ``frame``: the frame index (negative counts from the end); ``velocity``: ``keep`` the saved
+    velocities or start the grains at ``rest``.
+    """
+
+    run: Str
+    frame: Annotated[int, Strict()] = -1
+    velocity: Literal["keep", "rest"] = "keep"
+
+
 class GrainsSpec(_Model):
     """The moving grains."""
 
@@ -372,6 +404,7 @@ class GrainsSpec(_Model):
     random_orientation: Bool = True
     classes: tuple[GrainClassSpec, ...]
     bodies: tuple[ExplicitBody, ...] = ()
+    initial: InitialRun | None = None
 
     @model_validator(mode="after")
     def _count(self) -> GrainsSpec:
@@ -380,6 +413,11 @@ class GrainsSpec(_Model):
         names = [c.name for c in self.classes]
         if len(set(names)) != len(names):
             raise ValueError(f"class names must be unique (got {names})")
+        if self.initial is not None:
+            if self.bodies or self.count is not None or self.packing_height is not None:
+                raise ValueError("grains.initial takes the grains of an earlier run: no bodies, count or "
+                                 "packing_height")
+            return self
         if self.placement == "explicit":
             if not self.bodies:
                 raise ValueError("placement 'explicit' needs [[grains.bodies]]")
@@ -479,6 +517,10 @@ class Coupling(_Model):
         return self.dem if self.dem is not None else BACKEND_ENGINES[self.backend][1]
 
 
+#: Default checkpoint interval, in output intervals (a killed run loses at most this many frames).
+CHECKPOINT_FRAMES = 10
+
+
 class Output(_Model):
     """Outputs: frames every ``interval`` s of simulated time (None: 100 frames per run)."""
 
@@ -492,6 +534,7 @@ class Output(_Model):
     vtk: Bool = True
     contacts: Bool = True
     max_frames: Annotated[int, Strict(), Field(ge=1)] = MAX_FRAMES
+    checkpoint_interval: PositiveFloat | None = None
 
 
 class Case(_Model):
@@ -568,6 +611,12 @@ class Case(_Model):
     def output_interval(self) -> float:
         """Output interval (s): the given one or end/100."""
         return self.output.interval if self.output.interval is not None else self.time.end / 100.0
+
+    @property
+    def checkpoint_interval(self) -> float:
+        """Checkpoint interval (s): the given one or :data:`CHECKPOINT_FRAMES` output intervals."""
+        given = self.output.checkpoint_interval
+        return given if given is not None else CHECKPOINT_FRAMES * self.output_interval
 
     @property
     def has_fluid(self) -> bool:
@@ -933,6 +982,8 @@ KEY_DOCS: dict[str, str] = {
     "domain.lower": "m; lower corner of the box",
     "domain.upper": "m; upper corner of the box",
     "domain.cell_size": "m; one number (cubic cells) or [dx, dy, dz]; each box length must be a whole number of cells",
+    "domain.slope": "bed slope S = tan(t) (0 to 0.5): gravity tilted to |g| (sin t, 0, -cos t), x along the bed; "
+    "absent = gravity as given",
     "domain.gravity": "m/s2",
     "fluids.water.density": "kg/m3 (998.2 when [fluids.water] is absent)",
     "fluids.water.viscosity": "m2/s, kinematic (1.004e-6 when [fluids.water] is absent)",
@@ -991,6 +1042,10 @@ KEY_DOCS: dict[str, str] = {
     "grains.bodies.velocity": "m/s",
     "grains.bodies.quaternion": "unit quaternion, scalar first, body-to-world",
     "grains.bodies.omega": "rad/s, world frame",
+    "grains.initial": "start from the grains of an earlier run: { run = RUN_DIR, frame = -1, velocity = keep | rest }",
+    "grains.initial.run": "the run folder (or its results.h5), relative to the case file",
+    "grains.initial.frame": "frame index of that run (negative: from the end)",
+    "grains.initial.velocity": "keep the run's velocities or start at rest",
     "contact.model": "hooke = the thesis's linear Voigt model; hertz = Hertz-Mindlin",
     "contact.normal_stiffness": "N/m (hooke)",
     "contact.tangential_stiffness": "N/m (hooke); default kn 2(1-nu)/(2-nu)",
@@ -1029,6 +1084,8 @@ KEY_DOCS: dict[str, str] = {
     "output.vtk": "write a VTK series (vtk/*.pvd) besides results.h5",
     "output.contacts": "store contact pairs and forces per frame",
     "output.max_frames": "most frames a run may write (time.end / output.interval); raise it for longer series",
+    "output.checkpoint_interval": "s of simulated time between checkpoints (taken at the first frame at or after "
+    "it; absent = 10 output intervals); coupler run --resume continues from the last one",
 }
 
 _TABLE_MODELS: dict[str, type[BaseModel]] = {}

@@ -114,8 +114,27 @@ def _spheres_per_clump(spec: Any) -> int:
     return MAX_SPHERES_PER_CLUMP
 
 
+def _initial_count(case: Any) -> int:
+    """Bodies of the earlier run a case starts from (``grains.initial``); 0 if it cannot be read here."""
+    from pathlib import Path
+
+    import h5py
+
+    run = Path(case.grains.initial.run)
+    if not run.is_absolute() and case.source_path not in ("", "<string>"):
+        run = Path(case.source_path).parent / run
+    path = run / "results.h5" if run.is_dir() else run
+    try:
+        with h5py.File(path, "r", libver="latest", swmr=True) as f:
+            return int(f["bodies/diameter"].shape[0])
+    except (OSError, KeyError, ValueError):
+        return 0
+
+
 def _grain_count(case: Any) -> int:
     grains = case.grains
+    if getattr(grains, "initial", None) is not None:
+        return _initial_count(case)
     if grains.placement == "explicit":
         return len(grains.bodies)
     if grains.count is not None:

@@ -75,11 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("doctor", help="report Python packages, numba threads, OpenFOAM, LIGGGHTS and the plugin")
 
-    p = sub.add_parser("run", help="run a case")
-    p.add_argument("case", type=Path)
+    p = sub.add_parser("run", help="run a case, or continue a run from its last checkpoint (--resume RUN_DIR)")
+    p.add_argument("case", type=Path, nargs="?", help="the case file (not with --resume)")
     # A str, not a Path: Path("") is "." and an empty --out must be refused, not read as the current directory.
-    p.add_argument("--out", required=True, help="run folder (must not exist unless --force)")
+    p.add_argument("--out", help="run folder (must not exist unless --force)")
     p.add_argument("--force", action="store_true", help="replace an earlier run folder that coupler made")
+    p.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                   help="continue RUN_DIR from its last checkpoint; --set may change time.end and output.* only")
     _add_set(p)
 
     p = sub.add_parser("setup", help="install OpenFOAM/LIGGGHTS and build the OpenFOAM plugin")
@@ -107,10 +109,12 @@ def _validate(args: argparse.Namespace) -> int:
             continue
         scene = " + ".join(part for part, on in (("fluid", case.has_fluid), ("grains", case.has_grains)) if on)
         shape = "x".join(str(n) for n in case.domain.shape)
+        engines = "+".join(e for e, on in ((case.coupling.fluid_engine, case.has_fluid),
+                                           (case.coupling.dem_engine, case.has_grains)) if on)
         est = estimate_memory(case)
         print(
             f"{path}: ok ({case.name}: {scene}, {shape} = {est.cells} cells, {est.spheres} spheres, memory about "
-            f"{format_bytes(est.bytes)} of {format_bytes(memory_limit())}, backend {case.coupling.backend})"
+            f"{format_bytes(est.bytes)} of {format_bytes(memory_limit())}, engines {engines})"
         )
     return 2 if failures else 0
 
@@ -236,10 +240,20 @@ def _run(args: argparse.Namespace) -> int:
     from coupler.rundir import check_out_path
     from coupler.runner import run_case
 
-    check_out_path(args.out, args.case)
-    case = load_case(args.case, args.overrides)
-    args.loaded_case = case
-    summary = run_case(case, args.out, force=args.force)
+    if args.resume is not None:
+        from coupler.runner import resume_case
+
+        if args.case is not None or args.out is not None:
+            raise CouplerError("coupler run --resume RUN_DIR takes no case file and no --out (the run folder has both)")
+        summary = resume_case(args.resume, tuple(args.overrides))
+        args.out = args.resume
+    else:
+        if args.case is None or args.out is None:
+            raise CouplerError("coupler run: give a case file and --out RUN_DIR (or --resume RUN_DIR)")
+        check_out_path(args.out, args.case)
+        case = load_case(args.case, args.overrides)
+        args.loaded_case = case
+        summary = run_case(case, args.out, force=args.force)
     print(f"{args.out}: done ({', '.join(f'{k}={v}' for k, v in summary.items() if not isinstance(v, dict | list))})")
     return 0
 
@@ -290,6 +304,8 @@ def _doing(args: argparse.Namespace) -> str:
     """What the command was doing, for the error line."""
     verb = args.verb
     if verb == "run":
+        if getattr(args, "resume", None) is not None:
+            return f"run --resume {args.resume}"
         return f"run {args.case} --out {args.out}"
     if verb == "validate":
         return "validate " + " ".join(map(str, args.cases))

@@ -162,7 +162,7 @@ class RunLock:
     def acquire(self) -> RunLock:
         marker = self.run_dir / MARKER
         try:
-            fd = os.open(marker, os.O_RDWR)
+            fd = os.open(marker, os.O_RDWR | os.O_CREAT, 0o644)  # a folder made before markers gets one
         except OSError as exc:
             raise CouplerError(f"{marker}: cannot open the run marker: {exc.strerror or exc}") from None
         try:
