@@ -107,7 +107,14 @@ def test_signal_closes_results_so_plain_h5py_opens_it(work: Path, sig: int, code
     assert (work / "runs/sig/case.toml").is_file(), "a stopped run keeps its case"
 
 
-def test_sigkill_then_repair_opens_with_plain_h5py(work: Path, capsys) -> None:
+@pytest.mark.parametrize("in_place", [True, False], ids=["flags-cleared", "h5py-copy"])
+def test_sigkill_then_repair_opens_with_plain_h5py(work: Path, capsys, monkeypatch, in_place: bool) -> None:
+    if not in_place:  # the fallback: copy every object through an SWMR reader into a new file
+
+        def refuse(path):  # noqa: ANN001, ANN202
+            raise ValueError("not a version 2/3 superblock")
+
+        monkeypatch.setattr("coupler.results.clear_open_flags", refuse)
     proc = _start(work, "runs/kill")
     _wait_frames(work / "runs/kill/results.h5", proc)
     proc.kill()
