@@ -588,7 +588,7 @@ class Case(_Model):
         regions = []
         if self.fluid is not None and self.fluid.water_region is not None:
             regions.append(("fluid.water_region", self.fluid.water_region))
-        if self.grains is not None and self.grains.region is not None:
+        if self.grains is not None and self.grains.region is not None and self.grains.initial is None:
             regions.append(("grains.region", self.grains.region))
         for key, box in regions:
             for a in range(3):
