@@ -87,7 +87,11 @@ def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, 
     that the engine itself raises before writing anything also removes the folder it got.
     """
     engine = engine_for(case)
-    preflight(case)
+    try:
+        preflight(case)
+    except CaseError as exc:
+        raise _naming_file(exc, case) from None
+    made = _missing_parents(Path(out_dir))
     out = prepare_run_dir(out_dir, force, case_path=case.source_path)
     lock = RunLock(out).acquire()
     handler: logging.Handler | None = None
@@ -107,9 +111,9 @@ def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, 
     except CaseError as exc:
         log.error("%s", exc)
         if {p.name for p in out.iterdir()} <= _BOOKKEEPING:
-            _discard(out, lock, handler)
+            _discard(out, lock, handler, made)
             handler = None
-        raise
+        raise _naming_file(exc, case) from None
     except CouplerError as exc:
         log.error("%s", exc)
         raise
@@ -132,13 +136,36 @@ def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, 
         lock.release()
 
 
-def _discard(out: Path, lock: RunLock, handler: logging.Handler | None) -> None:
-    """Remove a run folder that holds only coupler's bookkeeping (a refusal before any output)."""
+def _naming_file(exc: CaseError, case: Case) -> CaseError:
+    """The refusal with the case file in front when the engine that raised it did not name it."""
+    text = str(exc)
+    source = str(case.source_path)
+    return exc if text.startswith(source) or source in ("", "<string>") else CaseError(f"{source}: {text}")
+
+
+def _missing_parents(out: Path) -> list[Path]:
+    """The folders above ``out`` that do not exist yet (made with it, removed with it), deepest first."""
+    missing = []
+    for parent in out.absolute().parents:
+        if parent.exists():
+            break
+        missing.append(parent)
+    return missing
+
+
+def _discard(out: Path, lock: RunLock, handler: logging.Handler | None, made: list[Path]) -> None:
+    """Remove a run folder that holds only coupler's bookkeeping (a refusal before any output),
+    and the empty parent folders made for it."""
     if handler is not None:
         log.removeHandler(handler)
         handler.close()
     lock.release()
     shutil.rmtree(out, ignore_errors=True)
+    for parent in made:
+        try:
+            parent.rmdir()
+        except OSError:
+            break
 
 
 #: Keys a resume may change (``--set``): the end time and the outputs.

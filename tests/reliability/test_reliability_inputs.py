@@ -181,6 +181,8 @@ BAD_INPUTS = [
         ("grains.bodies[1].position", "outside"), out="runs/outside"),
     Bad("body-in-bed", run(PAIR, "runs/wall", 'bed.type="flat"', "bed.elevation=0.09"),
         ("grains", "wall"), out="runs/wall"),
+    Bad("fft-with-free-surface", run(DAM, "runs/fft", 'fluid.pressure_solver="fft"'),
+        ("cases/dam_break.toml: fluid.pressure_solver", "uniform density"), out="runs/fft"),
     Bad("dem-dt-too-large", run(PAIR, "runs/dt", "time.dem_dt=0.001"), ("time.dem_dt", "t_c/20"), out="runs/dt"),
     # ------------------------------------------------------------ refusals of the case loader and --set
     Bad("set-no-equals", validate(PAIR, "time.end"), ("--set time.end", "KEY=VALUE")),
