@@ -331,6 +331,32 @@ def _memory_note(args: argparse.Namespace) -> str:
     )
 
 
+def _extreme_keys(case: object, limit: int = 3) -> list[str]:
+    """Case keys with magnitudes that overflow the kernels' integers once divided or multiplied
+    (above 1e12 or below 1e-12): the suspects named when numba cannot type an argument."""
+    import tomllib
+
+    text = getattr(case, "source_text", "")
+    if not text:
+        return []
+    found: list[tuple[float, str]] = []
+
+    def walk(node: object, path: str) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                walk(value, f"{path}.{key}" if path else str(key))
+        elif isinstance(node, list):
+            for i, value in enumerate(node):
+                walk(value, f"{path}[{i}]")
+        elif isinstance(node, int | float) and not isinstance(node, bool) and node != 0:
+            size = abs(float(node))
+            if size > 1e12 or size < 1e-12:
+                found.append((size, f"{path} = {node:g}"))
+
+    walk(tomllib.loads(text), "")
+    return [name for _, name in sorted(found, reverse=True)[:limit]]
+
+
 def _traceback_file(exc: BaseException) -> Path | None:
     """Where the full traceback is: the run's run.log (the runner logged it), else a new temporary file."""
     run_log = getattr(exc, "coupler_run_log", None)
@@ -361,9 +387,11 @@ def report_failure(exc: BaseException, args: argparse.Namespace) -> int:
         line = f"{doing}: {where}: {reason}" if where else f"{doing}: {reason}"
     elif type(exc).__module__.startswith("numba"):
         first = next((ln.strip() for ln in str(exc).splitlines() if "value" in ln.lower()), type(exc).__name__)
+        suspects = _extreme_keys(getattr(args, "loaded_case", None))
+        hint = f"likely {', '.join(suspects)}" if suspects else "check its very large or very small values"
         line = (
             f"{doing}: a case number is outside what the native kernels take ({_one_line(first)[:160]}); "
-            f"check the very large or very small values in {getattr(args, 'case', 'the case')}"
+            f"{hint}"
         )
     else:
         status = 1

@@ -180,12 +180,14 @@ def test_numba_and_memory_errors_are_one_line(work: Path, capsys, monkeypatch, k
         raise MemoryError
 
     monkeypatch.setattr(runner, "engine_for", lambda case: failing)
-    result = run_cli(["run", PAIR, "--out", "runs/m", *TINY], capsys)
+    stiff = ["--set", "contact.tangential_stiffness=1e200"] if kind == "numba" else []
+    result = run_cli(["run", PAIR, "--out", "runs/m", *TINY, *stiff], capsys)
     assert result.code == 2 and len(result.lines) == 1 and "Traceback" not in result.err
     line = result.lines[0]
     assert f"run {PAIR} --out runs/m" in line
     if kind == "numba":
         assert "native kernels" in line and "Int value is too large" in line
+        assert "likely contact.tangential_stiffness = 1e+200" in line
     else:
         assert "out of memory (estimated" in line and "16000 cells and 2 spheres" in line
 
