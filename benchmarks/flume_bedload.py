@@ -1,0 +1,278 @@
+"""Steady bedload of the native gravel flume against Wong & Parker (2006).
+
+The gravel flume (``BASE_TOML`` below: ``cases/gravel_flume.toml`` as it was before it took a
+pre-poured bed, the five thesis classes, 40-120 mm, mass fractions 0.2 each, placed at random
+over a fixed rough base) made **periodic in x** with the bed slope as a
+tilted gravity, g = 9.81 (sin b, 0, -cos b), tan b = S: the water and the grains that leave
+downstream come back upstream, so the transport can become steady without a sediment feed.
+Three layouts (``--mode``): ``surface`` (default; periodic, sloped, free surface under the open
+top), ``lid`` (periodic, sloped, a free-slip lid instead of the free surface: water to the top)
+and ``inflow`` (the shipped inflow/outflow flume, horizontal, no feed).
+
+What limits it (session 3, 0.03 m cells, 212 grains, 1.2 x 0.3 m): no layout gave a steady
+bedload. ``surface`` at S = 0.07 runs 2 s (the default; the transport still decays, from 0.06 to
+0.004 m2/s between 0.2 and 2 s, as the grains settle into a bed) and blew up at 2.15 s when run
+on (0.75 s with time.cfl = 0.25; 0.79 s at S = 0.03); ``lid`` blew up at 0.29 s (contact
+stiffness 2e4 and 1e6 alike); ``inflow`` loses every grain through the outlet within 3 s. The
+blow-ups are |v| > 20 m/s inside the grain layer, in the native coupled engine (a tilted gravity
+also drives the air of the periodic free-surface box, which nothing holds; the lid case has no
+air and failed sooner, so that is not the whole cause).
+After a spin-up the script averages over the window [spin-up, end]:
+
+- q_s: the net count of grain volume through the mid-length section (every lap counts), and for
+  comparison the flume-mean grain volume flux sum V_i u_x,i / (L W) (all grains, every frame of
+  the window; :func:`coupler.analysis.bedload.flume_mean_flux`);
+- theta = tau / ((rho_s - rho) g D_m), D_m the volume-weighted mean diameter of the grains,
+  tau = rho g h S the depth-slope product (h = the lid minus the mean elevation of the grain
+  surface seen from above); the Eq. (6.1) stress and the grains' summed fluid force per bed area
+  are printed beside it;
+- q* = q_s / sqrt((s - 1) g D_m^3) and its ratio to Wong & Parker's 3.97 (theta - 0.0495)^1.5.
+
+Last line: ``RESULT bedload_over_wong_parker=<ratio>`` (goal: within a factor 2, 0.5-2).
+Long: run it under the CPU lock. ``--reuse`` recomputes the numbers of an existing run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from coupler.analysis import Window, bed_stress, bedload, open_run, surface_size  # noqa: E402
+from coupler.analysis.report import depth_slope_stress  # noqa: E402
+
+#: The flume of the benchmark (the shipped gravel flume with grains placed at random; the --set keys
+#: of :func:`overrides` coarsen it and pick the layout).
+BASE_TOML = """name = "gravel_flume"
+description = "The thesis's gravel flume scaled to one machine: mixed 40-120 mm clumps on a fixed rough base."
+
+[domain]
+lower = [0.0, 0.0, 0.0]
+upper = [1.2, 0.3, 0.84]
+cell_size = 0.01
+
+[fluid]
+free_surface = true
+water_depth = 0.24
+initial_velocity = [2.0, 0.0, 0.0]
+
+[turbulence]
+model = "smagorinsky"
+
+[boundaries]
+x_min = { type = "inflow", velocity = 2.0, depth = 0.24 }
+x_max = { type = "outflow" }
+y_min = { type = "no_slip" }
+y_max = { type = "no_slip" }
+z_max = { type = "atmosphere" }
+
+[bed]
+type = "grains"
+grain_diameter = 0.03
+layers = 1
+
+[grains]
+density = 2650.0
+packing_height = 0.12
+fraction_basis = "mass"
+seed = 11
+placement = "random"
+region = { lower = [0.0, 0.0, 0.03], upper = [1.2, 0.3, 0.84] }
+
+[[grains.classes]]
+name = "D40"
+diameter = 0.040
+fraction = 0.2
+
+[[grains.classes]]
+name = "D50"
+diameter = 0.050
+fraction = 0.2
+
+[[grains.classes]]
+name = "D70"
+diameter = 0.070
+fraction = 0.2
+
+[[grains.classes]]
+name = "D90"
+diameter = 0.090
+fraction = 0.2
+
+[[grains.classes]]
+name = "D120"
+diameter = 0.120
+fraction = 0.2
+
+[contact]
+model = "hooke"
+normal_stiffness = 1.0e6
+restitution = 0.3
+friction = 0.6
+
+[time]
+end = 2.0
+cfl = 0.4
+
+[output]
+interval = 0.05
+"""
+
+
+def overrides(args: argparse.Namespace) -> list[str]:
+    beta = math.atan(args.slope)
+    g = 9.81
+    length, width = args.length, 0.3
+    height = args.height
+    tilt = f"domain.gravity=[{g * math.sin(beta):.6f}, 0.0, {-g * math.cos(beta):.6f}]"
+    periodic = ['boundaries.x_min={type="periodic"}', 'boundaries.x_max={type="periodic"}']
+    if args.mode == "lid":
+        sets = [*periodic, 'boundaries.z_max={type="free_slip"}', "fluid.free_surface=false", tilt]
+    elif args.mode == "surface":
+        sets = [
+            *periodic,
+            tilt,
+            f"fluid.water_depth={args.depth}",
+            'output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]',
+        ]
+    else:  # the shipped inflow/outflow flume with its free surface, horizontal
+        sets = ['output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]']
+    return (
+        sets
+        + [
+            f"domain.cell_size={args.cell}",
+            f"domain.upper=[{length}, {width}, {height}]",
+            f"grains.region.upper=[{length}, {width}, {height - args.cell}]",
+            f"grains.packing_height={args.packing}",
+            f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
+            f"contact.normal_stiffness={args.stiffness}",
+            f"time.end={args.time}",
+            f"time.cfl={args.cfl}",
+            f"output.interval={args.interval}",
+            "output.vtk=false",
+        ]
+        + (['output.fields=["velocity", "pressure", "solid_fraction", "nu_t"]'] if args.mode == "lid" else [])
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--mode",
+        choices=("lid", "surface", "inflow"),
+        default="surface",
+        help="lid: periodic, sloped, free-slip lid; surface: periodic, sloped, free surface; "
+        "inflow: the shipped inflow/outflow flume (horizontal, no feed)",
+    )
+    p.add_argument("--depth", type=float, default=0.27, help="initial water depth (m), mode surface")
+    p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
+    p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
+    p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
+    p.add_argument("--slope", type=float, default=0.07, help="bed slope S = tan b")
+    p.add_argument("--packing", type=float, default=0.09, help="grains.packing_height (m)")
+    p.add_argument("--velocity", type=float, default=2.0, help="initial water velocity (m/s)")
+    p.add_argument("--stiffness", type=float, default=2.0e4, help="contact.normal_stiffness (N/m)")
+    p.add_argument("--time", type=float, default=2.0, help="simulated time (s); longer runs blew up (see above)")
+    p.add_argument("--cfl", type=float, default=0.4, help="time.cfl")
+    p.add_argument("--spinup", type=float, default=1.0, help="start of the averaging window (s)")
+    p.add_argument(
+        "--window-end",
+        type=float,
+        default=1.95,
+        help="end of the averaging window (s): the frame at 2.0 s already holds the start of the blow-up "
+        "(pressure +-4e5 Pa, grain fluid forces 10x)",
+    )
+    p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
+    p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
+    p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
+    args = p.parse_args(argv)
+
+    sets = overrides(args)
+    wall = None
+    if not args.reuse:
+        from coupler.case import loads_case
+        from coupler.runner import run_case
+
+        case = loads_case(BASE_TOML, source="benchmarks/flume_bedload.py:BASE_TOML", overrides=sets)
+        print("case: BASE_TOML --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
+        t0 = time.perf_counter()
+        run_case(case, args.out, force=True)
+        wall = time.perf_counter() - t0
+    with open_run(args.out) as run:
+        wall = wall if wall is not None else float(run.summary.get("wall_time_s", float("nan")))
+        t_end = float(run.time[-1])
+        window = Window(args.spinup, args.window_end)
+        frames = run.frames(window)
+        raster = surface_size.raster_of_run(run, int(frames[-1]))
+        bed_z = float(raster.height.mean())
+        tau_ds, info = depth_slope_stress(run, window, bed_z)
+        stress = bed_stress.bed_stress_of_run(run, window)
+        load = bedload.bedload_of_run(run, window, section_x=0.5 * args.length, tau=tau_ds, tau_source="depth-slope")
+        g = float(np.linalg.norm(run.gravity))
+        rho = run.water[0]
+        area = args.length * 0.3
+        vol = np.pi * run.body("diameter") ** 3 / 6.0
+        fx = run.body("fluid_force")[frames][:, :, 0].sum(axis=1)
+        tau_grains = float(np.mean(fx)) / area
+        tau_drag = float(np.mean(fx + rho * float(run.gravity[0]) * vol.sum())) / area
+        print(f"mode {args.mode}")
+        s = load.density_ratio
+        d_m = load.mean_diameter
+        rho_s = s * rho
+        theta = bedload.shields_number(tau_ds, rho_s, rho, g, d_m)
+        theta_61 = bedload.shields_number(stress.mean, rho_s, rho, g, d_m)
+        q_flume = float(load.flume_rate.sum())
+        q_section = load.section_total
+        q_star_flume = bedload.einstein_number(q_flume, s, g, d_m)
+        q_star = bedload.einstein_number(q_section, s, g, d_m)
+        wp = float(bedload.wong_parker(theta))
+        mpm = float(bedload.meyer_peter_muller(theta))
+        n_exit = int(np.sum(np.isfinite(run.body("exit_time"))))
+        speed = np.linalg.norm(run.body("velocity")[frames], axis=2)
+        print(
+            f"simulated {t_end:.3g} s, wall {wall:.1f} s, cost {wall / t_end:.1f} wall s per simulated s; "
+            f"steps {run.summary.get('steps')}, grains {run.n_bodies} (exited {n_exit})"
+        )
+        print(
+            f"window {args.spinup:g}-{float(run.time[frames[-1]]):.3g} s ({len(frames)} frames); "
+            f"grid {args.cell} m, flume {args.length} x 0.3 m ({args.mode}), "
+            f"slope {0 if args.mode == 'inflow' else args.slope}"
+        )
+        print(
+            f"D_m {d_m * 1e3:.1f} mm, s {s:.3f}, depth h {info['depth_m']:.4f} m (surface: {info['surface_source']}), "
+            f"water-surface slope {info['surface_slope']:.4g}, bed slope {info['bed_slope_from_gravity']:.4g}"
+        )
+        print(f"moving grains (> 0.3 m/s) per frame: mean {np.mean(np.sum(speed > 0.3, axis=1)):.1f} of {run.n_bodies}")
+        print("| quantity | value |")
+        print("|---|---|")
+        for name, value in (
+            ("tau depth-slope (Pa)", tau_ds),
+            ("tau Eq. (6.1), mean (Pa)", stress.mean),
+            ("tau = sum of the grains' fluid force x / bed area (Pa)", tau_grains),
+            ("same without the buoyancy's x part (Pa)", tau_drag),
+            ("theta (depth-slope)", theta),
+            ("theta (Eq. (6.1))", theta_61),
+            ("q_s flume mean (m2/s)", q_flume),
+            ("q_s mid-section count (m2/s)", q_section),
+            ("q* (section count)", q_star),
+            ("q* (flume mean)", q_star_flume),
+            ("q* Wong & Parker at theta", wp),
+            ("q* Meyer-Peter & Müller at theta", mpm),
+            ("q* / Wong & Parker (flume mean)", q_star_flume / wp if wp > 0 else float("nan")),
+        ):
+            print(f"| {name} | {value:.4g} |")
+        ratio = q_star / wp if wp > 0 else float("inf")
+        print(f"theta={theta:.4f} q*={q_star:.4g} q*_WP={wp:.4g}")
+    print(f"RESULT bedload_over_wong_parker={ratio:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
