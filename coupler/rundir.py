@@ -127,7 +127,7 @@ def create_run_dir(out_dir: str | Path, force: bool = False, case_path: str | Pa
         if not is_run_dir(out):
             raise CouplerError(
                 f"{out}: not a coupler run folder (no {MARKER} marker): --force replaces only folders coupler made; "
-                "choose another --out"
+                "choose another --out (a run made before markers existed: remove it yourself)"
             )
         try:
             shutil.rmtree(out)
