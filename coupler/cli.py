@@ -1,8 +1,15 @@
 """The ``coupler`` command: parses, calls, prints; no physics here.
 
-Verbs: ``validate``, ``new``, ``grains``, ``doctor``, ``run``, ``setup``, ``report``, ``compare``. Every verb that
-takes a case takes ``--set KEY=VALUE`` (repeatable, dotted key paths). Errors print one
-line on stderr and exit with status 2, without a traceback.
+Verbs: ``validate``, ``new``, ``grains``, ``doctor``, ``run``, ``setup``, ``report``, ``compare``, ``repair``.
+Every verb that takes a case takes ``--set KEY=VALUE`` (repeatable, dotted key paths).
+
+Every failure prints one line on stderr, ``coupler: error: ...``, naming what was being done
+and why, without a traceback (``--debug`` shows it). Exit status: 2 bad input (a refused case,
+path or setting, an OSError on a named path, a case too big for this machine), 3 an external
+code failed (OpenFOAM, LIGGGHTS), 1 an unexpected error (the line says where the full
+traceback was written: the run's ``run.log``, else a file in the temporary folder), 130 and
+128 + N when stopped by SIGINT or signal N (SIGTERM, SIGHUP, SIGQUIT raise into the normal
+cleanup, so ``results.h5`` is closed and opens with plain h5py).
 """
 
 from __future__ import annotations
@@ -12,12 +19,16 @@ import importlib
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
+import tempfile
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
-from coupler.errors import CouplerError
+from coupler.errors import CouplerError, ExternalCodeError
+from coupler.signals import Terminated, pending_signal, signals_raise
 
 __all__ = ["main", "build_parser", "shipped_cases"]
 
@@ -41,9 +52,13 @@ def _add_set(p: argparse.ArgumentParser) -> None:
     )
 
 
+_DEBUG_HELP = "show the full traceback of a failure (after the one-line error)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coupler", description="A numerical moving-bed flume for gravel-bed rivers.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
+    parser.add_argument("--debug", action="store_true", help=_DEBUG_HELP)
     sub = parser.add_subparsers(dest="verb")
 
     p = sub.add_parser("validate", help="validate case files")
@@ -62,8 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a case, or continue a run from its last checkpoint (--resume RUN_DIR)")
     p.add_argument("case", type=Path, nargs="?", help="the case file (not with --resume)")
-    p.add_argument("--out", type=Path, help="run folder (must not exist unless --force)")
-    p.add_argument("--force", action="store_true", help="replace an existing run folder")
+    # A str, not a Path: Path("") is "." and an empty --out must be refused, not read as the current directory.
+    p.add_argument("--out", help="run folder (must not exist unless --force)")
+    p.add_argument("--force", action="store_true", help="replace an earlier run folder that coupler made")
     p.add_argument("--resume", type=Path, metavar="RUN_DIR",
                    help="continue RUN_DIR from its last checkpoint; --set may change time.end and output.* only")
     _add_set(p)
@@ -83,25 +99,36 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("setup", help="install OpenFOAM/LIGGGHTS and build the OpenFOAM plugin")
     p.add_argument("setup_args", nargs=argparse.REMAINDER, help="arguments passed to the setup step")
+
+    p = sub.add_parser("repair", help="make a crashed run's results.h5 open with plain h5py (no h5clear needed)")
+    p.add_argument("run_dir", type=Path, help="the run folder (or its results.h5)")
+
+    for verb_parser in sub.choices.values():
+        verb_parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=_DEBUG_HELP)
     return parser
 
 
 def _validate(args: argparse.Namespace) -> int:
     from coupler.case import load_case
+    from coupler.checks import estimate_memory, format_bytes, memory_limit
 
     failures = 0
     for path in args.cases:
         try:
             case = load_case(path, args.overrides)
         except CouplerError as exc:
-            print(f"coupler: error: {exc}", file=sys.stderr)
+            print(f"coupler: error: {_one_line(exc)}", file=sys.stderr)
             failures += 1
             continue
         scene = " + ".join(part for part, on in (("fluid", case.has_fluid), ("grains", case.has_grains)) if on)
         shape = "x".join(str(n) for n in case.domain.shape)
         engines = "+".join(e for e, on in ((case.coupling.fluid_engine, case.has_fluid),
                                            (case.coupling.dem_engine, case.has_grains)) if on)
-        print(f"{path}: ok ({case.name}: {scene}, {shape} cells, engines {engines})")
+        est = estimate_memory(case)
+        print(
+            f"{path}: ok ({case.name}: {scene}, {shape} = {est.cells} cells, {est.spheres} spheres, memory about "
+            f"{format_bytes(est.bytes)} of {format_bytes(memory_limit())}, engines {engines})"
+        )
     return 2 if failures else 0
 
 
@@ -115,6 +142,8 @@ def _new(args: argparse.Namespace) -> int:
         else:
             raise CouplerError(f"new: unknown template '{args.template}' (shipped: {', '.join(cases)})")
     dest = args.directory
+    if dest.exists() and not dest.is_dir():
+        raise CouplerError(f"{dest}: exists and is not a folder; choose a new folder")
     if dest.exists() and any(dest.iterdir()):
         raise CouplerError(f"{dest}: folder exists and is not empty; choose a new folder")
     from coupler.case import load_case
@@ -221,6 +250,7 @@ def _doctor(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from coupler.case import load_case
+    from coupler.rundir import check_out_path
     from coupler.runner import run_case
 
     if args.resume is not None:
@@ -233,7 +263,9 @@ def _run(args: argparse.Namespace) -> int:
     else:
         if args.case is None or args.out is None:
             raise CouplerError("coupler run: give a case file and --out RUN_DIR (or --resume RUN_DIR)")
+        check_out_path(args.out, args.case)
         case = load_case(args.case, args.overrides)
+        args.loaded_case = case
         summary = run_case(case, args.out, force=args.force)
     print(f"{args.out}: done ({', '.join(f'{k}={v}' for k, v in summary.items() if not isinstance(v, dict | list))})")
     return 0
@@ -278,6 +310,27 @@ def _setup(args: argparse.Namespace) -> int:
     return int(main_setup(list(args.setup_args)))
 
 
+def _repair(args: argparse.Namespace) -> int:
+    from coupler.results import repair_results
+    from coupler.rundir import holder_pid
+
+    target = args.run_dir
+    path = target / "results.h5" if target.is_dir() else target
+    if not path.is_file():
+        raise CouplerError(f"{path}: no results file to repair")
+    pid = holder_pid(path.parent)
+    if pid is not None:
+        raise CouplerError(f"{path.parent}: a running coupler (pid {pid}) is writing this run; repair it after it ends")
+    repaired, frames = repair_results(path)
+    state = "repaired" if repaired else "already closed cleanly, nothing to do"
+    print(f"{path}: {state}; {frames} frames; it opens with h5py.File(path, 'r')")
+    return 0
+
+
+# ----------------------------------------------------------------------------- failures
+
+
+# ``repair`` is registered beside the other verbs; its parser block is in build_parser.
 VERBS = {
     "validate": _validate,
     "new": _new,
@@ -287,7 +340,114 @@ VERBS = {
     "setup": _setup,
     "report": _report,
     "compare": _compare,
+    "repair": _repair,
 }
+
+
+def _one_line(message: object) -> str:
+    return " ".join(str(message).split()) or "(no message)"
+
+
+def _doing(args: argparse.Namespace) -> str:
+    """What the command was doing, for the error line."""
+    verb = args.verb
+    if verb == "run":
+        if getattr(args, "resume", None) is not None:
+            return f"run --resume {args.resume}"
+        return f"run {args.case} --out {args.out}"
+    if verb == "validate":
+        return "validate " + " ".join(map(str, args.cases))
+    if verb == "new":
+        return f"new {args.template} {args.directory}"
+    if verb == "grains":
+        return f"grains {args.case or ''}".strip()
+    if verb == "repair":
+        return f"repair {args.run_dir}"
+    return str(verb)
+
+
+def _memory_note(args: argparse.Namespace) -> str:
+    case = getattr(args, "loaded_case", None)
+    if case is None:
+        return ""
+    from coupler.checks import estimate_memory, format_bytes, memory_limit
+
+    est = estimate_memory(case)
+    return (
+        f" (estimated {format_bytes(est.bytes)} for {est.cells} cells and {est.spheres} spheres, "
+        f"of {format_bytes(memory_limit())} allowed)"
+    )
+
+
+def _extreme_keys(case: object, limit: int = 3) -> list[str]:
+    """Case keys with magnitudes that overflow the kernels' integers once divided or multiplied
+    (above 1e12 or below 1e-12): the suspects named when numba cannot type an argument."""
+    import tomllib
+
+    text = getattr(case, "source_text", "")
+    if not text:
+        return []
+    found: list[tuple[float, str]] = []
+
+    def walk(node: object, path: str) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                walk(value, f"{path}.{key}" if path else str(key))
+        elif isinstance(node, list):
+            for i, value in enumerate(node):
+                walk(value, f"{path}[{i}]")
+        elif isinstance(node, int | float) and not isinstance(node, bool) and node != 0:
+            size = abs(float(node))
+            if size > 1e12 or size < 1e-12:
+                found.append((size, f"{path} = {node:g}"))
+
+    walk(tomllib.loads(text), "")
+    return [name for _, name in sorted(found, reverse=True)[:limit]]
+
+
+def _traceback_file(exc: BaseException) -> Path | None:
+    """Where the full traceback is: the run's run.log (the runner logged it), else a new temporary file."""
+    run_log = getattr(exc, "coupler_run_log", None)
+    if run_log is not None and Path(run_log).is_file():
+        return Path(run_log)
+    try:
+        fd, name = tempfile.mkstemp(prefix="coupler-traceback-", suffix=".log")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write("".join(traceback.format_exception(exc)))
+        return Path(name)
+    except OSError:
+        return None
+
+
+def report_failure(exc: BaseException, args: argparse.Namespace) -> int:
+    """Print the one-line error for ``exc`` and return the exit status."""
+    doing = _doing(args)
+    status = 2
+    if isinstance(exc, ExternalCodeError):
+        line, status = _one_line(exc), 3
+    elif isinstance(exc, CouplerError):
+        line = _one_line(exc)
+    elif isinstance(exc, MemoryError):
+        line = f"{doing}: out of memory{_memory_note(args)}; use a coarser grid or fewer grains"
+    elif isinstance(exc, OSError):
+        where = exc.filename if exc.filename is not None else ""
+        reason = exc.strerror or _one_line(exc)
+        line = f"{doing}: {where}: {reason}" if where else f"{doing}: {reason}"
+    elif type(exc).__module__.startswith("numba"):
+        first = next((ln.strip() for ln in str(exc).splitlines() if "value" in ln.lower()), type(exc).__name__)
+        suspects = _extreme_keys(getattr(args, "loaded_case", None))
+        hint = f"likely {', '.join(suspects)}" if suspects else "check its very large or very small values"
+        line = (
+            f"{doing}: a case number is outside what the native kernels take ({_one_line(first)[:160]}); "
+            f"{hint}"
+        )
+    else:
+        status = 1
+        where = _traceback_file(exc)
+        tail = f"; full traceback in {where}" if where is not None else ""
+        line = f"{doing}: unexpected {type(exc).__name__}: {_one_line(exc)[:300]}{tail}"
+    print(f"coupler: error: {line}", file=sys.stderr)
+    return status
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -302,14 +462,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    try:
-        return VERBS[args.verb](args)
-    except CouplerError as exc:
-        print(f"coupler: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("coupler: interrupted", file=sys.stderr)
-        return 130
+    debug = bool(args.debug) or os.environ.get("COUPLER_DEBUG", "") not in ("", "0")
+    with signals_raise():
+        try:
+            return VERBS[args.verb](args)
+        except KeyboardInterrupt as exc:  # Terminated (any caught signal) or a bare KeyboardInterrupt
+            _close_results()
+            return _stopped(exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
+        except Exception as exc:  # noqa: BLE001 - every failure becomes one line and an exit status
+            _close_results()
+            signum = pending_signal()
+            if signum is not None:  # the signal's exception surfaced through compiled code as another error
+                return _stopped(signum)
+            if debug:
+                traceback.print_exc()
+            return report_failure(exc, args)
+
+
+def _stopped(signum: int) -> int:
+    name = signal.Signals(signum).name
+    print(f"coupler: stopped by {name}; results.h5 closed, the frames written so far are kept", file=sys.stderr)
+    return 128 + int(signum)
+
+
+def _close_results() -> None:
+    """Close any results file a failed verb left open (the runner does it too; this covers the rest)."""
+    if "coupler.results" in sys.modules:
+        sys.modules["coupler.results"].close_open_writers()
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import signal
 import time
 from collections.abc import Callable
 from importlib import import_module
@@ -25,7 +26,11 @@ from pathlib import Path
 from typing import Any
 
 from coupler.case import Case
-from coupler.errors import CouplerError
+from coupler.errors import CaseError, CouplerError
+from coupler.preflight import preflight
+from coupler.results import close_open_writers
+from coupler.rundir import MARKER, RunLock, create_run_dir
+from coupler.signals import pending_signal
 
 __all__ = ["ENGINES", "RESUMABLE_KEYS", "engine_for", "latest_checkpoint", "prepare_run_dir", "resume_case", "run_case"]
 
@@ -60,46 +65,107 @@ def engine_for(case: Case) -> Callable[[Case, Path], dict[str, Any]]:
         raise CouplerError(f"{case.source_path}: the engine {target} is not available: {exc}") from None
 
 
-def prepare_run_dir(out_dir: str | Path, force: bool = False) -> Path:
-    """Create ``out_dir``; refuse an existing non-empty folder unless ``force`` (which clears it)."""
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        if not force:
-            raise CouplerError(f"{out}: run folder exists and is not empty; choose another --out or pass --force")
-        if out.is_dir():
-            shutil.rmtree(out)
-        else:
-            out.unlink()
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+def prepare_run_dir(out_dir: str | Path, force: bool = False, case_path: str | Path | None = None) -> Path:
+    """Create the run folder ``out_dir`` with coupler's marker (:func:`coupler.rundir.create_run_dir`).
+
+    An existing non-empty folder is refused unless ``force``, and ``force`` replaces only a folder
+    coupler made and no running job holds; files, symlinks, the current directory, the case
+    file's folder and their parents are always refused.
+    """
+    return create_run_dir(out_dir, force=force, case_path=case_path)
+
+
+#: What a run folder holds before the engine has written anything of its own.
+_BOOKKEEPING = {MARKER, "case.toml", "run.log"}
 
 
 def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, Any]:
-    """Run ``case`` into ``out_dir`` (``results.h5``, ``case.toml``, ``run.log``, ``summary.json``, ``vtk/``)."""
+    """Run ``case`` into ``out_dir`` (``results.h5``, ``case.toml``, ``run.log``, ``summary.json``, ``vtk/``).
+
+    The cheap checks (:func:`coupler.preflight.preflight`) run before the folder is made, so a
+    refusal leaves nothing behind; the folder is locked while the engine runs. A bad-input refusal
+    that the engine itself raises before writing anything also removes the folder it got.
+    """
     engine = engine_for(case)
-    out = prepare_run_dir(out_dir, force)
-    (out / "case.toml").write_text(case.source_text, encoding="utf-8")
-    handler = logging.FileHandler(out / "run.log", encoding="utf-8")
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    log.addHandler(handler)
-    log.setLevel(logging.INFO)
+    try:
+        preflight(case)
+    except CaseError as exc:
+        raise _naming_file(exc, case) from None
+    made = _missing_parents(Path(out_dir))
+    out = prepare_run_dir(out_dir, force, case_path=case.source_path)
+    lock = RunLock(out).acquire()
+    handler: logging.Handler | None = None
     started = time.perf_counter()
     try:
+        (out / "case.toml").write_text(case.source_text, encoding="utf-8")
+        handler = logging.FileHandler(out / "run.log", encoding="utf-8")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
         log.info("case %s (%s) backend %s", case.name, case.source_path, case.coupling.backend)
         summary = dict(engine(case, out) or {})
         summary.setdefault("wall_time_s", time.perf_counter() - started)
         log.info("done: %s", summary)
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
         return summary
+    except CaseError as exc:
+        log.error("%s", exc)
+        if {p.name for p in out.iterdir()} <= _BOOKKEEPING:
+            _discard(out, lock, handler, made)
+            handler = None
+        raise _naming_file(exc, case) from None
     except CouplerError as exc:
         log.error("%s", exc)
         raise
-    except Exception:
+    except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM/SIGHUP through coupler.cli's handlers
+        log.error("run stopped by %s; the frames written so far are kept", str(exc) or "SIGINT")
+        raise
+    except Exception as exc:
+        signum = pending_signal()
+        if signum is not None:  # a signal's exception that surfaced through compiled code (coupler.signals)
+            log.error("run stopped by %s; the frames written so far are kept", signal.Signals(signum).name)
+            raise
         log.exception("run failed")
+        exc.coupler_run_log = out / "run.log"  # type: ignore[attr-defined]
         raise
     finally:
+        close_open_writers()
+        if handler is not None:
+            log.removeHandler(handler)
+            handler.close()
+        lock.release()
+
+
+def _naming_file(exc: CaseError, case: Case) -> CaseError:
+    """The refusal with the case file in front when the engine that raised it did not name it."""
+    text = str(exc)
+    source = str(case.source_path)
+    return exc if text.startswith(source) or source in ("", "<string>") else CaseError(f"{source}: {text}")
+
+
+def _missing_parents(out: Path) -> list[Path]:
+    """The folders above ``out`` that do not exist yet (made with it, removed with it), deepest first."""
+    missing = []
+    for parent in out.absolute().parents:
+        if parent.exists():
+            break
+        missing.append(parent)
+    return missing
+
+
+def _discard(out: Path, lock: RunLock, handler: logging.Handler | None, made: list[Path]) -> None:
+    """Remove a run folder that holds only coupler's bookkeeping (a refusal before any output),
+    and the empty parent folders made for it."""
+    if handler is not None:
         log.removeHandler(handler)
         handler.close()
+    lock.release()
+    shutil.rmtree(out, ignore_errors=True)
+    for parent in made:
+        try:
+            parent.rmdir()
+        except OSError:
+            break
 
 
 #: Keys a resume may change (``--set``): the end time and the outputs.
@@ -168,6 +234,7 @@ def resume_case(run_dir: str | Path, overrides: tuple[str, ...] = ()) -> dict[st
     if case.time.end <= float(state["time"]) * (1 + 1e-12):
         raise CouplerError(f"{out / 'case.toml'}: time.end: {case.time.end:g} s is not after the checkpoint at "
                            f"{float(state['time']):g} s")
+    lock = RunLock(out).acquire()  # a resume into a folder another job writes is refused with its pid
     (out / "case.toml").write_text(case.source_text, encoding="utf-8")
     handler = logging.FileHandler(out / "run.log", encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
@@ -184,5 +251,7 @@ def resume_case(run_dir: str | Path, overrides: tuple[str, ...] = ()) -> dict[st
         log.error("%s", exc)
         raise
     finally:
+        close_open_writers()
         log.removeHandler(handler)
         handler.close()
+        lock.release()

@@ -9,6 +9,7 @@ import pytest
 from coupler.case import load_case
 from coupler.cli import main
 from coupler.errors import CouplerError
+from coupler.rundir import MARKER
 from coupler.runner import ENGINES, engine_for, prepare_run_dir
 
 CASES = Path(__file__).resolve().parents[2] / "cases"
@@ -22,7 +23,7 @@ def test_existing_run_folder_is_refused_unless_forced(tmp_path):
         prepare_run_dir(out)
     assert (out / "results.h5").read_text() == "earlier run"
     prepare_run_dir(out, force=True)
-    assert not any(out.iterdir())
+    assert [p.name for p in out.iterdir()] == [MARKER]  # only coupler's marker: the earlier run is gone
 
 
 def test_cli_run_refuses_existing_folder_without_traceback(tmp_path, capsys):
