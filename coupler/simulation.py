@@ -87,9 +87,10 @@ def make_dem(case: Any, out_dir: Path) -> DemParticipant:
 
 
 def _finite(name: str, values: Any, t: float, step: int) -> None:
-    arr = np.asarray(values)
-    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-        raise CouplerError(f"run: {name} is not finite at t = {t:.6g} s (step {step})")
+    """Every engine's state is checked at output times: a NaN or inf ends the run in one line."""
+    from coupler.checks import check_finite
+
+    check_finite(name, values, t, step)
 
 
 class Simulation:

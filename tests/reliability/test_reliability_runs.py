@@ -222,7 +222,7 @@ def test_nan_in_dem_state_ends_the_run_naming_quantity_time_and_step(work: Path,
     assert result.code == 2 and len(result.lines) == 1, result.err
     line = result.lines[0]
     # The quantity, the time and the step (coupler.checks.check_finite, or the loop's own check).
-    assert "grain velocity" in line and "finite at t = 0.00105 s (step 42)" in line.replace("non-finite", "finite")
+    assert "non-finite grain velocity at t = 0.00105 s (step 42)" in line
     with h5py.File(work / "runs/nan/results.h5", "r") as f:
         assert f["time"].shape == (21,)
         assert np.isfinite(f["bodies/velocity"][...]).all()
@@ -244,7 +244,7 @@ def test_nan_in_fluid_state_ends_the_run(work: Path, capsys, monkeypatch) -> Non
     result = run_cli(["run", DAM, "--out", "runs/fnan", *sets], capsys)
     assert result.code == 2 and len(result.lines) == 1, result.err
     line = result.lines[0]
-    assert "fluid pressure" in line and "finite at t = 0.003 s (step" in line.replace("non-finite", "finite")
+    assert "non-finite fluid pressure at t = 0.003 s (step" in line
     with h5py.File(work / "runs/fnan/results.h5", "r") as f:
         assert f["fluid/time"].shape == (3,)
     assert not (work / "runs/fnan/summary.json").exists()
