@@ -44,8 +44,6 @@ ENGINES: dict[tuple[str | None, str | None], str] = {
     for dem in (None, "native", "liggghts")
     if (fluid, dem) != (None, None)
 }
-ENGINES[(None, "liggghts")] = "coupler.liggghts.run:run_liggghts"
-ENGINES[("openfoam", None)] = "coupler.foam.run:run_foam"
 
 
 def engine_for(case: Case) -> Callable[[Case, Path], dict[str, Any]]:

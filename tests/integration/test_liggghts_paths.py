@@ -71,7 +71,7 @@ def test_cli_external_dem_run_writes_the_results_layout(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     with ResultsReader(out / "results.h5") as r:
-        assert r.attrs["backend"] == "external:liggghts"
+        assert r.attrs["backend"] == "liggghts"
         assert r.n_frames == 21
         assert np.abs(np.diff(r.time) - 0.002).max() < 1e-12
         for name, width in (("position", 3), ("quaternion", 4), ("velocity", 3), ("omega", 3),
