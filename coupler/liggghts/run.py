@@ -9,7 +9,6 @@ plus a VTK series of the spheres. :func:`run_liggghts_steps` times the stepping 
 
 from __future__ import annotations
 
-import math
 import tempfile
 import time
 from pathlib import Path
@@ -22,9 +21,8 @@ from coupler.case import FACES, Case
 from coupler.errors import CaseError
 from coupler.liggghts.session import _rotation
 from coupler.liggghts.worker import LiggghtsWorker
-from coupler.liggghts.writer import LiggghtsInput, dem_time_step, write_input
+from coupler.liggghts.writer import LiggghtsInput, write_input
 from coupler.placement import InitialBodies, fixed_bed_spheres, initial_bodies
-from coupler.results import BodiesMeta, PvdSeries, ResultsWriter, write_spheres_vtp
 
 __all__ = [
     "OVERLAP_TOLERANCE",
@@ -184,120 +182,26 @@ def _open_faces(case: Case) -> list[tuple[int, int, float]]:
 
 
 def run_liggghts(case: Case, out_dir: str | Path) -> dict[str, Any]:
-    """Run an external DEM-only scene on LIGGGHTS into ``out_dir``.
+    """Run an external DEM-only scene on LIGGGHTS through the one loop.
 
-    Writes ``out_dir/results.h5`` (layout of :mod:`coupler.results`: poses, velocities,
-    angular velocities, contact force per body, exit times and, with ``output.contacts``,
-    the contacts of each frame: body pairs, fixed bed and walls (-1), from
-    ``compute pair/gran/local`` and the wall fixes' stored forces), ``out_dir/vtk/grains.pvd``
-    when ``output.vtk``, and keeps LIGGGHTS's input, log and screen files in
-    ``out_dir/liggghts/``.
-
-    Parameters
-    ----------
-    case : Case
-        A scene with grains and no fluid, ``coupling.backend = "external"``.
-    out_dir : str or Path
-        The run folder (created by the runner).
-
-    Returns
-    -------
-    dict
-        ``bodies``, ``frames``, ``dem_dt_s``, ``steps``, ``ms_per_step``, ``settled_height_m``,
-        ``exited``.
+    :class:`coupler.simulation.Simulation` with :class:`coupler.liggghts.participant.LiggghtsParticipant`:
+    ``results.h5`` (poses, velocities, angular velocities, contact forces, exit times, contacts),
+    ``vtk/grains.pvd``, and LIGGGHTS's input, log and screen files in ``out_dir/liggghts``.
 
     Raises
     ------
     CaseError
         A scene with a fluid or without grains.
     ExternalCodeError
-        LIGGGHTS failed; the message is its own error line.
+        LIGGGHTS failed (its own error line).
     """
     if case.fluid is not None:
         raise CaseError(f"{case.source_path}: fluid: run_liggghts runs DEM-only scenes (the coupled loop runs fluids)")
     if case.grains is None:
         raise CaseError(f"{case.source_path}: grains: a DEM-only scene needs [grains]")
-    out = Path(out_dir)
-    bodies = initial_bodies(case)
-    check_initial_state(case, bodies)
-    out.mkdir(parents=True, exist_ok=True)
-    interval = case.output_interval
-    dt_max = dem_time_step(case, bodies.templates)
-    steps_per_frame = max(1, math.ceil(interval / dt_max * (1.0 - 1e-12)))
-    dt = interval / steps_per_frame
-    n_frames = max(1, int(round(case.time.end / interval)))
-    gravity = np.asarray(case.domain.gravity, dtype=np.float64)
-    masses = bodies.mass
-    open_faces = _open_faces(case)
-    meta = BodiesMeta(diameter=bodies.diameter, class_index=bodies.class_index, class_names=bodies.class_names,
-                      mass=masses)
-    vtk_dir = out / "vtk"
-    pvd = None
-    if case.output.vtk:
-        vtk_dir.mkdir(exist_ok=True)
-        pvd = PvdSeries(vtk_dir / "grains.pvd")
-    exited = np.zeros(bodies.count, dtype=bool)
-    frozen: dict[str, FloatArray] = {}
-    fluid_force = np.zeros((bodies.count, 3))
-    record_contacts = case.output.contacts
-    worker, _ = open_session(case, out / "liggghts", bodies=bodies, dt=dt, contacts=record_contacts,
-                             timeout=case.coupling.timeout, check_overlaps=False)
-    started = time.perf_counter()
-    try:
-        with ResultsWriter(out / "results.h5", backend="external:liggghts", case_toml=case.source_text,
-                           bodies=meta, contacts=record_contacts, attrs={"dem_dt": dt}) as writer:
+    from coupler.simulation import run
 
-            def frame(k: int) -> dict[str, FloatArray]:
-                state = worker.call("state")
-                total = worker.call("total_force")
-                contact = total - masses[:, None] * gravity[None, :] - fluid_force
-                t = k * interval
-                newly = np.zeros(bodies.count, dtype=bool)
-                for axis, side, value in open_faces:
-                    newly |= (side * (state["position"][:, axis] - value) > 0.0) & ~exited
-                if newly.any():
-                    writer.mark_exit(np.flatnonzero(newly), t)
-                    exited[newly] = True
-                    for name in ("position", "quaternion", "velocity", "omega"):
-                        frozen.setdefault(name, state[name].copy())[newly] = state[name][newly]
-                series = {name: state[name].copy() for name in ("position", "quaternion", "velocity", "omega")}
-                for name, values in frozen.items():
-                    series[name][exited] = values[exited]
-                contact[exited] = 0.0
-                pairs = worker.call("contacts") if record_contacts else None
-                writer.write_frame(t, contact_force=contact, contacts=pairs, **series)
-                if pvd is not None:
-                    centres, radii = sphere_centres(bodies, series["position"], series["quaternion"])
-                    owner = np.repeat(np.arange(bodies.count), [len(bodies.templates[int(c)].radii)
-                                                               for c in bodies.class_index])
-                    path = write_spheres_vtp(vtk_dir / f"grains_{k:05d}.vtp", centres, radii,
-                                             {"body": owner.astype(np.float64), "class": bodies.class_index[owner]})
-                    pvd.add(t, path)
-                return {"newly": newly, **state}
-
-            last = frame(0)
-            for k in range(1, n_frames + 1):
-                if last["newly"].any():
-                    # a body that left is parked: its weight is cancelled and it is stopped
-                    fluid_force[exited] = -masses[exited, None] * gravity[None, :]
-                    worker.call("set_fluid_loads", fluid_force, np.zeros((bodies.count, 3)))
-                    worker.call("stop", np.flatnonzero(last["newly"]))
-                worker.call("advance", steps_per_frame, steps=steps_per_frame)
-                last = frame(k)
-        wall = time.perf_counter() - started
-        final = last["position"][~exited] if (~exited).any() else last["position"]
-        return {
-            "backend": "external:liggghts",
-            "bodies": int(bodies.count),
-            "frames": n_frames + 1,
-            "dem_dt_s": dt,
-            "steps": n_frames * steps_per_frame,
-            "ms_per_step": 1e3 * wall / max(1, n_frames * steps_per_frame),
-            "settled_height_m": settled_height(final) if bodies.count else float("nan"),
-            "exited": int(exited.sum()),
-        }
-    finally:
-        worker.close()
+    return run(case, out_dir)
 
 
 def run_liggghts_steps(case: Case, n_steps: int, work_dir: str | Path | None = None) -> dict[str, float]:
