@@ -248,23 +248,29 @@ def test_small_frictionless_pour_same_on_both_paths(tmp_path):
     assert abs(h_l / h_n - 1.0) < 0.05
 
 
-def test_small_bed_pour_same_on_both_paths(small_pour, tmp_path):
-    """With the LIGGGHTS tangential law on the native side the frictional pours agree to 5%.
+def test_small_bed_pour_same_on_both_paths(tmp_path):
+    """With the LIGGGHTS tangential law on the native side the frictional pours agree: the mean settled
+    height over three seeds within 5 %.
 
     LIGGGHTS 3.8 ``tangential history`` compares only the spring force with mu |Fn| and
     adds the dashpot uncapped while sticking (``contact.tangential_cap = "spring"``).
-    Measured settled heights LIGGGHTS / native (seeds 7-11): spring cap 0.0771/0.0790,
-    0.0815/0.0777, 0.0788/0.0791, 0.0811/0.0787, 0.0764/0.0801 m (-2.4%, +4.9%, -0.4%,
-    +3.0%, -4.6%); the native default (``"total"``, cap on spring + dashpot) gives 0.0731,
-    0.0757, 0.0766, 0.0723, 0.0781 m (LIGGGHTS +5.4%, +7.7%, +2.8%, +12.2%, -2.2%).
+    A single pour is chaotic: measured settled heights LIGGGHTS / native (seeds 7-11) with the
+    spring cap 0.0771/0.0790, 0.0815/0.0777, 0.0788/0.0791, 0.0811/0.0787, 0.0764/0.0801 m
+    (-2.4 %, +4.9 %, -0.4 %, +3.0 %, -4.6 %: a spread of about 4 % per seed), so one seed may
+    differ by 5 % without any difference of the laws; the mean of three has about 4 % / sqrt(3) =
+    2.3 % of that spread, and 5 % is twice it. The native default (``"total"``, cap on spring +
+    dashpot) gives 0.0731, 0.0757, 0.0766, 0.0723, 0.0781 m (LIGGGHTS +5.4 %, +7.7 %, +2.8 %,
+    +12.2 %, -2.2 %).
     """
+    require_liggghts()
     _require_native()
-    case, _, (_, _, p_l), _, _ = small_pour
-    h_l = settled_height(p_l[-1])
-    _, h_n = _pour_heights(tmp_path, [])
-    print(f"small pour: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
-    assert abs(h_l / h_n - 1.0) < 0.05
-    assert math.isfinite(h_l)
+    pairs = [_pour_heights(tmp_path / f"seed{seed}", [f"grains.seed={seed}"]) for seed in (7, 8, 9)]
+    for seed, (h_l, h_n) in zip((7, 8, 9), pairs, strict=True):
+        print(f"small pour seed {seed}: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
+    mean_l = float(np.mean([p[0] for p in pairs]))
+    mean_n = float(np.mean([p[1] for p in pairs]))
+    assert math.isfinite(mean_l)
+    assert abs(mean_l / mean_n - 1.0) < 0.05, (mean_l, mean_n)
 
 
 def test_rough_bed_holds_grains_and_outflow_records_exits(tmp_path):
