@@ -655,6 +655,7 @@ class SolidCache:
         self._rad = np.zeros(0)
         self._start = np.zeros(self.n_bodies + 1, dtype=np.int64)
         self._margin = np.zeros(self.n_bodies)
+        self._entries_were: bool | None = None
         self.recomputed = 0
 
     def _changed(self, pos: FloatArray, rad: FloatArray, start: IntArray) -> IntArray:
@@ -721,7 +722,17 @@ class SolidCache:
             out[loc] = grains
         self._entries = entries
         self._margin[todo] = margin
-        self._pos, self._rad, self._start = pos, rad, start
+        # a kept body keeps the pose its entries belong to, so that creeping does not add up
+        stored = pos.copy()
+        if self._entries_were is not None:
+            kept = np.ones(n, dtype=bool)
+            kept[todo] = False
+            count = np.diff(start)
+            rank = np.arange(len(pos)) - np.repeat(start[:-1], count)
+            sel = np.repeat(kept, count)
+            stored[sel] = self._pos[np.repeat(self._start[:-1], count)[sel] + rank[sel]]
+        self._entries_were = True
+        self._pos, self._rad, self._start = stored, rad, start
         self.recomputed = len(todo)
         return out
 
