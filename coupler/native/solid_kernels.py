@@ -386,6 +386,7 @@ def _sample_cell(
     qy: np.ndarray,
     qz: np.ndarray,
     rr2: np.ndarray,
+    gap2: np.ndarray,
     with_margin: bool,
 ) -> tuple[int, float]:
     """Midpoints of one control volume inside the union of the ``m`` near spheres.
@@ -423,20 +424,37 @@ def _sample_cell(
                             hits += 1
                             break
         return hits, margin
+    if not with_margin:
+        for si in range(n_sub):
+            for sj in range(n_sub):
+                # midpoints of the row inside the union: the bits of mask (no data-dependent branch)
+                mask = np.int64(0)
+                for t in range(m):
+                    q = qx[t, si] + qy[t, sj]
+                    r2 = rr2[t]
+                    for sk in range(n_sub):
+                        mask |= np.int64(q + qz[t, sk] <= r2) << sk
+                hits += _popcount(mask)
+        return hits, margin
+    for t in range(m):
+        # smallest |d^2 - r^2| of sphere t over the midpoints
+        gap2[t] = np.inf
     for si in range(n_sub):
         for sj in range(n_sub):
-            # midpoints of the row inside the union: the bits of mask (no data-dependent branch)
             mask = np.int64(0)
             for t in range(m):
                 q = qx[t, si] + qy[t, sj]
                 r2 = rr2[t]
+                g = gap2[t]
                 for sk in range(n_sub):
                     d2 = q + qz[t, sk]
                     mask |= np.int64(d2 <= r2) << sk
-                    if with_margin:
-                        # |d - r| = |d^2 - r^2| / (d + r), and d < r + 2 h_d here
-                        margin = min(margin, abs(d2 - r2) / (2.0 * np.sqrt(r2) + 2.0 * half_diag))
+                    g = min(g, abs(d2 - r2))
+                gap2[t] = g
             hits += _popcount(mask)
+    for t in range(m):
+        # |d - r| = |d^2 - r^2| / (d + r), and d < r + 2 h_d for a midpoint of a near sphere
+        margin = min(margin, gap2[t] / (2.0 * sphere_radius[near[t]] + 2.0 * half_diag))
     return hits, margin
 
 
@@ -497,6 +515,7 @@ def _one_body(
     q_xy = np.empty(m_all)
     near = np.empty(m_all, dtype=np.int64)
     rr2 = np.empty(m_all)
+    gap2 = np.empty(m_all)
     qx = np.empty((m_all, n_sub))
     qy = np.empty((m_all, n_sub))
     qz = np.empty((m_all, n_sub))
@@ -553,7 +572,7 @@ def _one_body(
                 else:
                     hits, gap = _sample_cell(
                         xc, yc, zc, hx, hy, hz, half_diag, period, sphere_centre, sphere_radius, n_sub,
-                        sub_offset, near, m, qx, qy, qz, rr2, with_margin,
+                        sub_offset, near, m, qx, qy, qz, rr2, gap2, with_margin,
                     )  # fmt: skip
                     if gap < margin:
                         margin = gap
@@ -882,7 +901,7 @@ def sparse_rigid_velocity(
     return out
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def sparse_face_average(field_ccc: np.ndarray, axis: int, periodic: bool, index: np.ndarray) -> np.ndarray:
     """Mean of a cell-centred field at the faces normal to ``axis`` with flat indices ``index``.
 
@@ -911,13 +930,12 @@ def sparse_face_average(field_ccc: np.ndarray, axis: int, periodic: bool, index:
     fy, fz = fshape[1], fshape[2]
     m = index.shape[0]
     out = np.empty(m)
-    for e in range(m):
+    for e in prange(m):
         idx = index[e]
-        c = np.empty(3, dtype=np.int64)
-        c[0] = idx // (fy * fz)
-        c[1] = (idx // fz) % fy
-        c[2] = idx % fz
-        f = c[axis]
+        i = idx // (fy * fz)
+        j = (idx // fz) % fy
+        k = idx % fz
+        f = i if axis == 0 else (j if axis == 1 else k)
         lo = f - 1
         hi = f
         if periodic:
@@ -926,10 +944,13 @@ def sparse_face_average(field_ccc: np.ndarray, axis: int, periodic: bool, index:
         else:
             lo = max(lo, 0)
             hi = min(hi, n - 1)
-        c[axis] = lo
-        a = field_ccc[c[0], c[1], c[2]]
-        c[axis] = hi
-        out[e] = 0.5 * (a + field_ccc[c[0], c[1], c[2]])
+        if axis == 0:
+            a, b = field_ccc[lo, j, k], field_ccc[hi, j, k]
+        elif axis == 1:
+            a, b = field_ccc[i, lo, k], field_ccc[i, hi, k]
+        else:
+            a, b = field_ccc[i, j, lo], field_ccc[i, j, hi]
+        out[e] = 0.5 * (a + b)
     return out
 
 
