@@ -1,7 +1,17 @@
 """Numba kernels of the solid phase: volume fraction of clumps, rigid velocity, force integral.
 
 Pure functions of arrays and scalars (no objects, no constants of physics). Each kernel has a
-slow, obviously correct reference in ``tests/unit/test_solid_kernels.py``.
+slow, obviously correct reference in ``tests/unit/test_solid_kernels.py`` (numpy brute force for
+the dense kernels), ``tests/unit/test_solid_lattice.py`` and ``tests/unit/test_solid_sparse.py``
+(the sparse kernels against the dense ones, bit for bit, and against brute force).
+
+Two families: the first dense, serial kernels (:func:`union_solid_fraction`,
+:func:`rigid_velocity_component`, :func:`integrate_component_force`), kept as references, and the
+sparse ones the solid phase runs on: :func:`body_boxes` and :func:`body_fractions` (each body's
+entries on its box, in parallel over bodies), :func:`merge_body_fractions` (body-order sums and
+owners), :func:`merge_bed_fractions`, :func:`splice_contributions` (the cache), and the covered-only
+:func:`sparse_rigid_velocity`, :func:`sparse_face_average`, :func:`sparse_solid_reset`,
+:func:`sparse_component_force`.
 
 A *location grid* is a regular lattice of sample locations (cell centres or one family of
 staggered faces): location ``(i, j, k)`` sits at ``origin + (i, j, k) * spacing`` and owns the
