@@ -164,6 +164,7 @@ class SolidMap:
         self.owner_density = np.append(self.body_density, bed.density if bed is not None else 0.0)
         self.alpha: dict[str, FloatArray] = {}
         self.owner: dict[str, IntArray] = {}
+        self._cache = None
         self._bed_alpha = {name: self._bed_fraction(lat) for name, lat in self.lattices.items()} if bed else {}
         self.collocated = next((n for n, lat in self.lattices.items() if lat.component is None), None)
 
@@ -193,14 +194,25 @@ class SolidMap:
         return alpha
 
     def update(self, sphere_position: npt.ArrayLike, active: npt.ArrayLike | None = None) -> None:
-        """Solid fraction and owners at the given sphere centres (m); inactive bodies leave."""
+        """Solid fraction and owners at the given sphere centres (m); inactive bodies leave.
+
+        Bodies are mapped only on the locations within their reach, in parallel, and a body whose
+        spheres moved less than half its sub-sample margin since it was last mapped is not mapped
+        again (:class:`coupler.native.solid.SolidCache`): the result is bit for bit that of mapping
+        every body afresh.
+        """
+        from coupler.native.solid import SolidCache
+
         pos = np.ascontiguousarray(sphere_position, dtype=np.float64).reshape(-1, 3)
         rad, body = self.sphere_radius, self.sphere_body
         if active is not None:
             keep = np.asarray(active, dtype=bool)[body]
             pos, rad, body = pos[keep], rad[keep], body[keep]
-        for name, lat in self.lattices.items():
-            alpha, owner = self._union(lat, pos, rad, body, self.n_bodies)
+        if self._cache is None:
+            self._cache = SolidCache(self.lattices, self.n_bodies, n_sub=self.n_sub)
+        sparse = self._cache.update(pos, rad, body)
+        for name in self.lattices:
+            alpha, owner = sparse[name].dense()
             if self.bed is not None:
                 a_b = self._bed_alpha[name]
                 owner[(a_b > 0.0) & (a_b > alpha)] = self.n_bodies
