@@ -35,7 +35,12 @@ Foam::fv::couplerSolidReset::couplerSolidReset
     limit_(false),
     limitField_(false),
     sumMomentum_(false),
-    lastTimeIndex_(-1)
+    matrixForcing_(true),
+    lastTimeIndex_(-1),
+    constrainTimeIndex_(-1),
+    matrixForce_(mesh.nCells(), Zero),
+    matrixCoeff_(mesh.nCells(), Zero),
+    matrixLimit_(mesh.nCells(), Zero)
 {
     fieldNames_ = wordList(1, word("U"));
     applied_.setSize(1, false);
@@ -76,6 +81,14 @@ bool Foam::fv::couplerSolidReset::read(const dictionary& dict)
             << "' unknown (valid: last sum)" << exit(FatalIOError);
     }
     sumMomentum_ = (momentum == "sum");
+    const word forcing = coeffs_.getOrDefault<word>("forcing", "matrix");
+    if (forcing != "matrix" && forcing != "correct")
+    {
+        FatalIOErrorInFunction(coeffs_)
+            << "couplerSolidReset " << name_ << ": forcing '" << forcing
+            << "' unknown (valid: matrix correct)" << exit(FatalIOError);
+    }
+    matrixForcing_ = (forcing == "matrix");
     fieldNames_ = wordList(1, coeffs_.getOrDefault<word>("U", "U"));
     applied_.setSize(1, false);
     if (rhoSolid_ <= 0 || rhoFluid_ <= 0)
@@ -89,14 +102,129 @@ bool Foam::fv::couplerSolidReset::read(const dictionary& dict)
 }
 
 
+void Foam::fv::couplerSolidReset::weights
+(
+    scalarField& w,
+    scalarField& rhoF
+) const
+{
+    const scalarField& a = coupler::alphaSolid(mesh_).primitiveField();
+    const scalarField& rhoS = coupler::solidDensity(mesh_).primitiveField();
+    const scalarField& lim = coupler::solidLimit(mesh_).primitiveField();
+    const bool hasRho = mesh_.foundObject<volScalarField>("rho");
+    const scalarField* rhoPtr =
+        hasRho ? &mesh_.lookupObject<volScalarField>("rho").primitiveField() : nullptr;
+
+    // Mass weight of the solid, w = rho_s alpha / (rho_s alpha + rho_f (1 - alpha)),
+    // Eq. (A.3.70): u = w us + (1 - w) u; w = 1 in the cells that take the limit.
+    w.setSize(a.size());
+    rhoF.setSize(a.size());
+    w = Zero;
+    forAll(a, celli)
+    {
+        rhoF[celli] = rhoPtr ? (*rhoPtr)[celli] : rhoFluid_;
+        const scalar ac = a[celli];
+        if (ac > 0)
+        {
+            const scalar ms = (rhoS[celli] > 0 ? rhoS[celli] : rhoSolid_)*ac;
+            const scalar mf = rhoF[celli]*(1 - ac);
+            const bool full = limit_ || (limitField_ && lim[celli] > 0.5);
+            w[celli] = full ? 1 : ms/(ms + mf);
+        }
+    }
+}
+
+
+void Foam::fv::couplerSolidReset::constrain
+(
+    fvMatrix<vector>& eqn,
+    const label
+)
+{
+    if (!matrixForcing_)
+    {
+        return;
+    }
+    const vectorField& us = coupler::solidVelocity(mesh_).primitiveField();
+    const scalarField& V = mesh_.V().field();
+    scalarField w, rhoF;
+    weights(w, rhoF);
+
+    matrixForce_ = Zero;
+    matrixCoeff_ = Zero;
+    matrixLimit_ = Zero;
+    constrainTimeIndex_ = mesh_.time().timeIndex();
+
+    label nFull = 0;
+    bool any = false;
+    forAll(w, celli)
+    {
+        if (w[celli] > 0)
+        {
+            any = true;
+            if (w[celli] >= 1)
+            {
+                ++nFull;
+            }
+        }
+    }
+    if (!any)
+    {
+        return;
+    }
+
+    // A kinematic matrix (pimpleFoam: m4/s2) is scaled by rho_f to N; one with rho
+    // in it (interFoam: N) is not.
+    const bool dynamic = (eqn.dimensions() == dimForce);
+
+    // The unconstrained row's A = D/V and H = (b - sum_nb a_nb U_nb)/V, before any change.
+    const scalarField A(eqn.A()().primitiveField());
+    const vectorField H(eqn.H()().primitiveField());
+
+    labelList fullCells(nFull);
+    vectorField fullValues(nFull);
+    nFull = 0;
+    scalarField& diag = eqn.diag();
+    vectorField& source = eqn.source();
+    forAll(w, celli)
+    {
+        const scalar wc = w[celli];
+        if (wc <= 0)
+        {
+            continue;
+        }
+        const scalar scale = dynamic ? 1 : rhoF[celli];
+        if (wc >= 1)
+        {
+            // Eq. (1), first term: the residual of the unconstrained row at U = Us.
+            matrixForce_[celli] = scale*V[celli]*(H[celli] - A[celli]*us[celli]);
+            matrixCoeff_[celli] = scale*V[celli]*A[celli];
+            matrixLimit_[celli] = 1;
+            fullCells[nFull] = celli;
+            fullValues[nFull] = us[celli];
+            ++nFull;
+        }
+        else
+        {
+            // Implicit relaxation k (Us - U) with k = A w/(1 - w): HbyA is Eq. (A.3.70)
+            // applied to H/A.
+            const scalar k = A[celli]*wc/(1 - wc);
+            diag[celli] += k*V[celli];
+            source[celli] += k*V[celli]*us[celli];
+            matrixCoeff_[celli] = scale*V[celli]*k;
+        }
+    }
+    if (nFull)
+    {
+        eqn.setValues(fullCells, fullValues);
+    }
+}
+
+
 void Foam::fv::couplerSolidReset::correct(volVectorField& U)
 {
     const volScalarField& alpha = coupler::alphaSolid(mesh_);
     const volVectorField& Us = coupler::solidVelocity(mesh_);
-
-    const bool hasRho = mesh_.foundObject<volScalarField>("rho");
-    const scalarField* rhoPtr =
-        hasRho ? &mesh_.lookupObject<volScalarField>("rho").primitiveField() : nullptr;
 
     if (storeBeforeReset_)
     {
@@ -122,37 +250,48 @@ void Foam::fv::couplerSolidReset::correct(volVectorField& U)
         before.primitiveFieldRef() = U.primitiveField();
     }
 
-    const scalarField& a = alpha.primitiveField();
     const vectorField& us = Us.primitiveField();
-    const scalarField& rhoS = coupler::solidDensity(mesh_).primitiveField();
-    const scalarField& lim = coupler::solidLimit(mesh_).primitiveField();
     vectorField& u = U.primitiveFieldRef();
     vectorField& removed = coupler::resetForce(mesh_).primitiveFieldRef();
     const scalarField& V = mesh_.V().field();
     const scalar dt = mesh_.time().deltaTValue();
     const label timeIndex = mesh_.time().timeIndex();
-    if (!sumMomentum_ || timeIndex != lastTimeIndex_)
+    const bool newStep = (timeIndex != lastTimeIndex_);
+    lastTimeIndex_ = timeIndex;
+    // The matrix was forced in this step: Eq. (1); else the removal of correct(U).
+    const bool matrix = matrixForcing_ && constrainTimeIndex_ == timeIndex;
+    if (!sumMomentum_ || newStep)
     {
         removed = Zero;
+        if (matrix)
+        {
+            removed = matrixForce_;
+        }
     }
-    lastTimeIndex_ = timeIndex;
 
-    // Mass weight of the solid, w = rho_s alpha / (rho_s alpha + rho_f (1 - alpha)):
-    // Eq. (A.3.70) is u = w us + (1 - w) u; the momentum taken out of the cell is
-    // rho_f (u_before - u_after) V / dt [N].
-    scalarField w(a.size(), Zero);
+    scalarField w, rhoF;
+    weights(w, rhoF);
     forAll(u, celli)
     {
-        const scalar ac = a[celli];
-        if (ac > 0)
+        if (alpha[celli] <= 0 || w[celli] <= 0)
         {
-            const scalar rhoF = rhoPtr ? (*rhoPtr)[celli] : rhoFluid_;
-            const scalar ms = (rhoS[celli] > 0 ? rhoS[celli] : rhoSolid_)*ac;
-            const scalar mf = rhoF*(1 - ac);
-            const bool full = limit_ || (limitField_ && lim[celli] > 0.5);
-            w[celli] = full ? 1 : ms/(ms + mf);
+            continue;
+        }
+        if (matrix)
+        {
+            // Eq. (1), second term (limit cells, then reset to Us) or the blended
+            // cell's relaxation force (the matrix already blended it).
+            removed[celli] += matrixCoeff_[celli]*(u[celli] - us[celli]);
+            if (matrixLimit_[celli] > 0.5)
+            {
+                u[celli] = us[celli];
+            }
+        }
+        else
+        {
+            // rho_f (u_before - u_after) V / dt [N], Eq. (A.3.70) on the corrected U.
             const vector after = w[celli]*us[celli] + (1 - w[celli])*u[celli];
-            removed[celli] += rhoF*(u[celli] - after)*V[celli]/dt;
+            removed[celli] += rhoF[celli]*(u[celli] - after)*V[celli]/dt;
             u[celli] = after;
         }
     }
