@@ -664,7 +664,10 @@ def write_coupling(
         The ``couplerExchange`` entry (:meth:`coupler.foam.exchange.FoamExchange.function_object`).
     reset
         ``blend`` (Eq. (A.3.70)), ``limit`` (U = Us where alpha > 0), ``field`` (per cell, from
-        ``limit.solid``) or None for a fluid-only run (no fvOption, no solid fields).
+        ``limit.solid``) or None for a fluid-only run (no fvOption, no solid fields). The fvOption
+        forces the momentum matrix (``forcing matrix``: the row of a limit cell set to ``Us``,
+        a blended row relaxed towards it), so that the pressure equation sees the solid, as the
+        native fluid's projection of its reset prediction does.
     rho_solid
         Density of a solid cell without its own ``rho.solid`` (kg/m3; default ``grains.density``
         or 2650).
@@ -698,8 +701,8 @@ def write_coupling(
         assert isinstance(existing, dict)
         options.update(existing)
     options["solidReset"] = {"type": "couplerSolidReset", "rhoSolid": float(rho_solid),
-                             "rhoFluid": float(water.density), "reset": reset, "correctPhi": "false",
-                             "resetMomentum": "last"}
+                             "rhoFluid": float(water.density), "reset": reset, "forcing": "matrix",
+                             "correctPhi": "false", "resetMomentum": "last"}
     write_foam_file(options_path, FoamFile(_header("fvOptions", "constant"), options))
     periodic = {face: case.boundaries.face(face).type == "periodic" for face in FACES}
     n = foam_case.grid.n_cells if foam_case.bed_cells is None else len(foam_case.fluid_cells)
