@@ -168,7 +168,8 @@ void Foam::fv::couplerSolidReset::constrain
             }
         }
     }
-    if (!any)
+    // A() and H() talk to the processor neighbours: every rank takes them or none.
+    if (!returnReduce(any, orOp<bool>()))
     {
         return;
     }
