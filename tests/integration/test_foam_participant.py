@@ -2,9 +2,11 @@
 
 - a held sphere in still water, interFoam with a free surface above it and pimpleFoam: the
   exchange force ``sum(reset_force) - g sum(alpha rho_f V)`` and the stress form
-  ``sum(alpha f V)`` equal the buoyancy ``rho_f g V`` within 1 %;
+  ``sum(alpha f V)`` equal the buoyancy ``rho_f g V`` within 1 %, with the limit and the blend;
 - the step the orchestrator sets (``Time::setDeltaT`` from the solid message) is the step taken;
 - the lattice order: what is written in (i, j, k) order reaches the cell at that lattice point;
+- a sphere towed at constant speed through still liquid: its drag within 5 % of the native
+  fluid's at the same resolution (the solid reaches the pressure equation);
 - 2 MPI ranks give the reset force of 1 rank;
 - a killed (SIGKILL) or stopped (SIGSTOP) solver is one line within the timeout;
 - a checkpoint (get_state / set_state) continues as the run that was not interrupted.
@@ -17,6 +19,7 @@ import os
 import signal
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -107,14 +110,19 @@ def _hold_sphere(fluid: FoamParticipant) -> np.ndarray:
     return alpha
 
 
+@pytest.mark.parametrize("reset_mode", ["limit", "blend"])
 @pytest.mark.parametrize("shape", ["sphere", "thesis_clump"])
 @pytest.mark.parametrize("free_surface", [True, False], ids=["interFoam", "pimpleFoam"])
 def test_held_grain_in_still_water_feels_its_buoyancy(plugin: Path, tmp_path: Path, free_surface: bool,
-                                                      shape: str) -> None:
-    """A held 40 mm sphere, or the thesis's 40 mm clump (9 spheres), in still water, 5 steps."""
+                                                      shape: str, reset_mode: str) -> None:
+    """A held 40 mm sphere, or the thesis's 40 mm clump (9 spheres), in still water, 5 steps.
+
+    Both forcings of the momentum matrix: the rows of the covered cells set to ``Us`` (limit) and
+    relaxed towards it with the weight of Eq. (A.3.70) (blend).
+    """
     from coupler.grains import thesis_classes
 
-    case = _case(free_surface=free_surface)
+    case = _case(free_surface=free_surface, reset=reset_mode)
     if shape == "sphere":
         centres, radii = np.array([CENTRE]), np.array([RADIUS])
         volume = 4.0 / 3.0 * math.pi * RADIUS**3
@@ -144,7 +152,7 @@ def test_held_grain_in_still_water_feels_its_buoyancy(plugin: Path, tmp_path: Pa
         exchange = reset.reshape(-1, 3).sum(axis=0) - g * float(np.sum(alpha * rho) * V)
         stress = np.sum((alpha * V)[..., None] * f, axis=(0, 1, 2))
         buoyancy = RHO_WATER * G * volume
-        print(f"\n{fluid.foam_case.solver} {shape}: exchange force {exchange} N (/ rho_f g V = "
+        print(f"\n{fluid.foam_case.solver} {shape} {reset_mode}: exchange force {exchange} N (/ rho_f g V = "
               f"{exchange[2] / buoyancy:.5f}), stress form {stress} N ({stress[2] / buoyancy:.5f})")
         # 1 %: the acceptance criterion; the sampled volume contributes at most 0.2 % of it
         assert abs(exchange[2] / buoyancy - 1.0) < 0.01
@@ -221,6 +229,93 @@ def test_a_mesh_off_the_lattice_is_refused() -> None:
     with pytest.raises(ExternalCodeError, match="share one lattice location"):
         _lattice_order(lattice, FoamGeometry(centres=twice, volumes=volumes, n_ranks=1, field_widths={},
                                              pids=(0,)), "box")
+
+
+TOWED_D, TOWED_U, TOWED_NU = 0.02, 0.05, 1.0e-4  # m, m/s, m2/s: Re = U D / nu = 10
+TOWED_CASE = f"""
+name = "towed_sphere"
+[domain]
+upper = [{6 * TOWED_D}, {3 * TOWED_D}, {3 * TOWED_D}]
+cell_size = {TOWED_D / 8}
+[fluids.water]
+density = 1000.0
+viscosity = {TOWED_NU}
+[fluid]
+[grains]
+density = 2650.0
+placement = "explicit"
+[[grains.classes]]
+name = "ball"
+diameter = {TOWED_D}
+shape = "sphere"
+[[grains.bodies]]
+class = "ball"
+position = [{1.5 * TOWED_D}, {1.5 * TOWED_D}, {1.5 * TOWED_D}]
+[time]
+end = 1.0
+cfl = 0.5
+[coupling]
+timeout = 60.0
+"""
+
+
+def _towed_force(fluid: Any, steps: int, dt: float) -> np.ndarray:
+    """Exchange force (N) per step on a sphere towed at TOWED_U along x from the first step."""
+    from coupler.coupling.step import CoupledStep
+    from coupler.native.participants import NativeDem
+    from coupler.native.simulation import RigidBodies
+
+    class Towed(RigidBodies):
+        def _step(self, dt: float) -> None:
+            self.position += dt * self.velocity
+
+    case = loads_case(TOWED_CASE)
+    bodies = Towed.from_case(case)
+    bodies.velocity[:] = (TOWED_U, 0.0, 0.0)
+    dem = NativeDem(bodies)
+    dem.initialize(case)
+    fluid.initialize(case)
+    forces = []
+    try:
+        step = CoupledStep(case, fluid, dem)
+        for _ in range(steps):
+            step.step(dt)
+            forces.append(step.fluid_force[0].copy())
+    finally:
+        fluid.finalize()
+    return np.array(forces)
+
+
+def test_towed_grain_drag_matches_the_native_fluid(plugin: Path, tmp_path: Path) -> None:
+    """A sphere (D/dx = 8) towed at constant speed through still liquid (Re = 10): the drag of the
+    exchange force on OpenFOAM against the native fluid at the same resolution and step.
+
+    The solid must reach the pressure equation (the fvOption forces the momentum matrix, so HbyA
+    is ``Us`` in the grain): with the former reset of the corrected U only, the flux passed
+    through the grain and the drag was 0.70 of the native (0.00198 against 0.00284 N); with the
+    matrix forced it is 1.03 (0.00293 N).
+    """
+    from coupler.native.participants import NativeFluid
+
+    dt = 0.004  # s: CFL 0.08, 0.4 of the native's viscous limit dx^2 / (6 nu)
+    steps = int(round(TOWED_D / TOWED_U / dt))  # one diameter of travel
+    native = _towed_force(NativeFluid(), steps, dt)
+    foam = _towed_force(FoamParticipant(tmp_path, plugin=plugin), steps, dt)
+    # the mean over the second half: a staircase cell entering or leaving the grain moves one
+    # step's force by up to 30 %, the mean over 50 steps by far less
+    drag_native = float(native[steps // 2:, 0].mean())
+    drag_foam = float(foam[steps // 2:, 0].mean())
+    volume = math.pi / 6.0 * TOWED_D**3
+    buoyancy = 1000.0 * G * volume
+    print(f"\ntowed sphere drag: native {drag_native:.5g} N, OpenFOAM {drag_foam:.5g} N, "
+          f"ratio {drag_foam / drag_native:.4f}; lift/buoyancy {foam[steps // 2:, 2].mean() / buoyancy:.5f}")
+    assert drag_native < 0.0 and drag_foam < 0.0
+    # 5 %: the collocated cells (Rhie-Chow, forced where a cell has alpha > 0) and the native's
+    # staggered faces are two discretizations of the same forcing; measured 3 %, the former
+    # scheme's 30 % deficit is six times outside
+    assert abs(drag_foam / drag_native - 1.0) <= 0.05
+    # the vertical force is the buoyancy alone, as in still water
+    assert abs(foam[steps // 2:, 2].mean() / buoyancy - 1.0) < 0.01
 
 
 def _moving_sphere_reset_force(plugin: Path, folder: Path, ranks: int) -> np.ndarray:
