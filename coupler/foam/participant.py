@@ -11,10 +11,14 @@ One advance, ``advance(dt)``:
    ``solid_limit``) goes to OpenFOAM in one SOLID message, only the covered cells, with the step
    ``dt`` in its meta; the plugin applies it with ``Time::setDeltaT`` before the step (as the
    preCICE OpenFOAM adapter does), so OpenFOAM takes exactly one step of ``dt``;
-2. OpenFOAM steps (the ``couplerSolidReset`` fvOption resets the velocity of the covered cells
-   after every pressure corrector, Eq. (A.3.70) or the limit ``U = Us``) and sends its state:
-   ``U`` of every cell, ``rho`` (interFoam), and in the covered cells the force density
-   (Eq. (A.3.43)) and the momentum the reset took out (``reset_force``).
+2. OpenFOAM steps and sends its state: ``U`` of every cell, ``rho`` (interFoam), and in the
+   covered cells the force density (Eq. (A.3.43)) and the momentum the solid took out
+   (``reset_force``). The ``couplerSolidReset`` fvOption forces the momentum matrix before the
+   predictor and before ``H()`` feeds the pressure equation (``constrain(UEqn)``): the row of a
+   limit cell becomes ``U = Us``, a blended row is relaxed towards ``Us`` so that ``H/A`` is
+   Eq. (A.3.70) applied to it. The pressure thus sees the solid, as the native fluid's
+   projection of its reset prediction does (direct forcing, Uhlmann 2005); after every
+   corrector the limit cells are reset to ``Us`` again.
 
 A fluid-only participant (``coupled=False``) takes the same single steps of the orchestrator's
 ``dt`` (the loop's step comes from :meth:`stable_dt`, the rule of the native fluid), with no
@@ -38,9 +42,13 @@ pimpleFoam's ``rho_f p + rho_f g.x`` (Pa, both zero-referenced as interFoam's ``
 
 The exchange force (``reset_force``, N)
 ---------------------------------------
-``rho_f (U_before - U_after) V / dt`` of the step's last corrector (each PISO corrector rebuilds
-``U`` from ``U^n``, the neighbours and the new pressure, so the removal of an earlier corrector is
-overwritten, not added). On both solvers the one-fluid in a solid cell carries its own weight
+The residual of the unconstrained momentum row at ``U = Us``: per limit cell
+``rho_f V (H* - A Us) + rho_f V A (U_c - Us)`` (``H*``, ``A`` of the row before it was replaced;
+``U_c`` the last corrector's velocity, so the second term is ``-rho_f V grad p``), about
+``rho_f V (u* - Us) / dt`` with ``u*`` the velocity the free row would have given, the native
+reset's momentum; per blended cell the relaxation's own force ``rho_f V k (U_c - Us)``
+(``foam_plugin/couplerSolidReset.H``; ``rho_f`` is in the matrix on interFoam).
+On both solvers the one-fluid in a solid cell carries its own weight
 balanced by the hydrostatic pressure (interFoam) or carries neither (pimpleFoam), so the body's
 fluid force is ``sum(reset_force) - g sum(alpha rho_f V)`` on both (the orchestrator's
 ``coupling.force_model = "exchange"``).
