@@ -91,6 +91,7 @@ def write_box_case(
     rho_fluid: float = 998.2,
     correct_phi: bool = False,
     reset: str = "blend",
+    forcing: str = "matrix",
     store_before_reset: bool = False,
     function_object: str = "",
     initial_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -168,6 +169,7 @@ solidReset
     rhoSolid {rho_solid!r};
     rhoFluid {rho_fluid!r};
     reset {reset};
+    forcing {forcing};
     correctPhi {"true" if correct_phi else "false"};
     storeBeforeReset {"true" if store_before_reset else "false"};
 }}

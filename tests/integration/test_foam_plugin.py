@@ -68,7 +68,8 @@ def test_full_solid_block_takes_the_solid_velocity(plugin: Path, tmp_path: Path)
 
 
 def test_half_solid_is_the_mass_weighted_mean(plugin: Path, tmp_path: Path) -> None:
-    """alpha = 0.5: U = (rho_s a Us + rho_f (1 - a) U*) / (rho_s a + rho_f (1 - a)), Eq. (A.3.70)."""
+    """alpha = 0.5: U = (rho_s a Us + rho_f (1 - a) U*) / (rho_s a + rho_f (1 - a)), Eq. (A.3.70),
+    applied to the corrected U (``forcing correct``, the reset without the matrix)."""
     shape, length = (10, 10, 10), (0.1, 0.1, 0.1)
     case = BoxCase(tmp_path, shape, length)
     block = _block(case, (0.05, 0.05, 0.04), 0.02)
@@ -77,7 +78,7 @@ def test_half_solid_is_the_mass_weighted_mean(plugin: Path, tmp_path: Path) -> N
     us[block] = (0.1, 0.0, 0.0)
     case = write_box_case(tmp_path, shape, length, plugin, alpha_solid=alpha, solid_velocity=us,
                           water_level=0.08, initial_velocity=(0.02, 0.01, 0.0), store_before_reset=True,
-                          rho_solid=RHO_SOLID, rho_fluid=RHO_WATER)
+                          rho_solid=RHO_SOLID, rho_fluid=RHO_WATER, forcing="correct")
     assert run_foam(case).returncode == 0, (case.root / "log.interFoam").read_text()[-2000:]
     u = _latest(case, "U")
     u_pred = _latest(case, "U.beforeReset")
@@ -109,7 +110,8 @@ def test_limit_reset_takes_the_solid_velocity_in_partly_covered_cells(plugin: Pa
 
 
 def test_reset_force_is_the_momentum_the_reset_took_out(plugin: Path, tmp_path: Path) -> None:
-    """resetForce = rho_f (U* - U) V / dt per cell, U from Eq. (A.3.70) applied to U* (the last corrector).
+    """resetForce = rho_f (U* - U) V / dt per cell, U from Eq. (A.3.70) applied to U* (the last
+    corrector), with ``forcing correct`` (the reset without the matrix).
 
     The expected value is formed here from the written fields (U.beforeReset, U, alpha.water), not
     from the plugin's code: the blend in one block (alpha = 0.5) and, with ``reset field``, the
@@ -125,7 +127,7 @@ def test_reset_force_is_the_momentum_the_reset_took_out(plugin: Path, tmp_path: 
     us[blend | limit] = (0.1, 0.0, -0.05)
     case = write_box_case(tmp_path, shape, length, plugin, alpha_solid=alpha, solid_velocity=us, dt=dt,
                           water_level=0.08, initial_velocity=(0.02, 0.01, 0.0), store_before_reset=True,
-                          rho_solid=RHO_SOLID, rho_fluid=RHO_WATER, reset="field")
+                          rho_solid=RHO_SOLID, rho_fluid=RHO_WATER, reset="field", forcing="correct")
     write_field(case.root / "0/limit.solid", FoamField("limit.solid", "volScalarField", Dimensions((0,) * 7),
                                                        limit.astype(float), {"walls": {"type": "zeroGradient"}}))
     assert run_foam(case).returncode == 0, (case.root / "log.interFoam").read_text()[-2000:]
@@ -146,6 +148,42 @@ def test_reset_force_is_the_momentum_the_reset_took_out(plugin: Path, tmp_path: 
     assert np.abs(removed[limit, 0]).sum() > np.abs(removed[blend, 0]).sum()
 
 
+def test_matrix_forcing_reset_force(plugin: Path, tmp_path: Path) -> None:
+    """``forcing matrix`` (the default): a limit block ends at U = Us; a blended block keeps the
+    corrector's U (the matrix blended HbyA) and its resetForce is the relaxation's force
+    rho_f V k (U - Us), k = A w / (1 - w), with A = 1/dt up to the diffusion and convection
+    diagonal (6 nu dt / dx^2 = 6e-5 and about U dt / dx = 2e-3 here, hence the 1 % below).
+    """
+    shape, length = (10, 10, 10), (0.1, 0.1, 0.1)
+    dt = 1e-3
+    case = BoxCase(tmp_path, shape, length)
+    blend = _block(case, (0.03, 0.05, 0.04), 0.015)
+    limit = _block(case, (0.07, 0.05, 0.04), 0.015)
+    alpha = np.where(blend | limit, 0.5, 0.0)
+    us = np.zeros((case.n_cells, 3))
+    us[blend | limit] = (0.1, 0.0, -0.05)
+    case = write_box_case(tmp_path, shape, length, plugin, alpha_solid=alpha, solid_velocity=us, dt=dt,
+                          water_level=0.08, initial_velocity=(0.02, 0.01, 0.0), store_before_reset=True,
+                          rho_solid=RHO_SOLID, rho_fluid=RHO_WATER, reset="field")
+    write_field(case.root / "0/limit.solid", FoamField("limit.solid", "volScalarField", Dimensions((0,) * 7),
+                                                       limit.astype(float), {"walls": {"type": "zeroGradient"}}))
+    assert run_foam(case).returncode == 0, (case.root / "log.interFoam").read_text()[-2000:]
+    u, u_pred, removed = _latest(case, "U"), _latest(case, "U.beforeReset"), _latest(case, "resetForce")
+    assert np.max(np.abs(u[limit] - us[limit])) <= 1e-10
+    np.testing.assert_array_equal(u[blend], u_pred[blend])  # correct(U) leaves blended cells
+    water = _latest(case, "alpha.water")[:, None]
+    rho_f = water * RHO_WATER + (1 - water) * RHO_AIR
+    a = alpha[:, None]
+    w = RHO_SOLID * a / (RHO_SOLID * a + rho_f * (1 - a))
+    expected = rho_f * case.cell_volume * w / (1 - w) * (u - us) / dt
+    scale = float(np.max(np.abs(expected[blend])))
+    assert scale > 1e-3
+    assert np.max(np.abs(removed[blend] - expected[blend])) <= 0.01 * scale
+    assert np.all(removed[~(blend | limit)] == 0.0)
+    # the blend moved the block's velocity towards Us, less than the limit did
+    assert np.all(np.abs(u[blend, 0] - 0.1) < np.abs(0.02 - 0.1))
+
+
 def test_unknown_reset_mode_is_a_fatal_error(plugin: Path, tmp_path: Path) -> None:
     case = write_box_case(tmp_path, (4, 4, 4), (0.1, 0.1, 0.1), plugin, water_level=0.08, reset="sharp")
     result = run_foam(case)
@@ -155,14 +193,15 @@ def test_unknown_reset_mode_is_a_fatal_error(plugin: Path, tmp_path: Path) -> No
 
 
 def test_per_cell_solid_density_sent_by_the_exchange(plugin: Path, tmp_path: Path) -> None:
-    """Grains of two densities: the reset weights each cell with the density sent for it."""
+    """Grains of two densities: the reset weights each cell with the density sent for it
+    (``forcing correct``: the weight shows in the corrected U directly)."""
     shape, length = (10, 10, 10), (0.1, 0.1, 0.1)
     light = _block(BoxCase(tmp_path, shape, length), (0.03, 0.05, 0.04), 0.015)
     heavy = _block(BoxCase(tmp_path, shape, length), (0.07, 0.05, 0.04), 0.015)
     with FoamExchange("unix", tmp_path / "run", timeout=60.0) as ex:
         case = write_box_case(tmp_path / "case", shape, length, plugin, water_level=0.08,
                               initial_velocity=(0.02, 0.01, 0.0), store_before_reset=True,
-                              rho_solid=RHO_SOLID, rho_fluid=RHO_WATER,
+                              rho_solid=RHO_SOLID, rho_fluid=RHO_WATER, forcing="correct",
                               function_object=ex.function_object_text(plugin))
         with (case.root / "log.interFoam").open("w") as log:
             proc = subprocess.Popen(["interFoam", "-case", str(case.root)], stdout=log, stderr=subprocess.STDOUT,
