@@ -16,8 +16,10 @@ Description
     field, the limit where the per-cell field limit.solid > 0.5 and the blend
     elsewhere (the native "auto" reset is per grain: the exchange fills
     limit.solid from the orchestrator's solid_limit),
-    applied in correct(U), which the stock solvers (interFoam, pimpleFoam)
-    call after every pressure corrector.  alpha = alpha.solid [-] and
+    applied to the momentum matrix in constrain(UEqn) (forcing matrix, the
+    default, below) and, for the limit cells, again in correct(U), which the
+    stock solvers (interFoam, pimpleFoam) call after every pressure
+    corrector (forcing correct: in correct(U) only).  alpha = alpha.solid [-] and
     Us [m/s] are the fields the exchange function object fills (or read from
     the time folder).  rho_f is the mixture density field "rho" where it
     exists (interFoam: water + air) and rhoFluid otherwise.  rho_s is the
