@@ -321,6 +321,21 @@ def _step_wmake(tree: Path, cache: Path, log: Path) -> None:
 
 
 def _step_plugin(tree: Path, cache: Path, log: Path, force: bool) -> Path:
+    """Build the plugin under an exclusive lock on the cache's plugin folder.
+
+    Two processes that find the plugin out of date at once (a run and a test on the same cache)
+    would otherwise build in the same folder, and one of them fails half-way (its object files
+    removed by the other's fresh copy); the second waits and finds it up to date.
+    """
+    import fcntl
+
+    (cache / "plugin").mkdir(parents=True, exist_ok=True)
+    with open(cache / "plugin" / "build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return _step_plugin_locked(tree, cache, log, force)
+
+
+def _step_plugin_locked(tree: Path, cache: Path, log: Path, force: bool) -> Path:
     src = plugin_sources_dir()
     digest = plugin_sources_hash(src)
     lib = plugin_library_path(cache)
