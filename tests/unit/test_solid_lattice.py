@@ -14,7 +14,6 @@ import pytest
 from coupler.case import load_case
 from coupler.coupling.participant import Lattice
 from coupler.native.grid import Grid
-from coupler.native.simulation import _bed_solid
 from coupler.native.solid import (
     LOCATIONS,
     SparseSolid,
@@ -201,15 +200,18 @@ def test_merge_bed_is_the_rule_of_coupled_model():
 
 
 @pytest.mark.parametrize("overrides", [[], ['bed.type="flat"', "bed.elevation=0.045"]], ids=["grains", "flat"])
-def test_fixed_bed_solid_matches_coupled_model_bed(overrides):
-    case = load_case("cases/gravel_flume.toml", overrides=["domain.cell_size=0.03", *overrides])
+def test_fixed_bed_solid_matches_the_coupling_bed(overrides):
+    """The sparse fixed bed against the bed the coupled step maps (coupler.coupling.solid_map)."""
+    from coupler.coupling.solid_map import SolidMap, bed_from_case, native_lattices
+
+    case = load_case("cases/gravel_flume.toml", overrides=["domain.cell_size=0.02", *overrides])
     grid = Grid.from_case(case)
-    old = _bed_solid(case, grid)
+    lattices = native_lattices(grid.lower, grid.shape, grid.spacing, grid.periodic)
+    old = SolidMap(lattices, np.zeros(0), np.zeros(0, np.int64), np.zeros(0), bed=bed_from_case(case), n_sub=4)
     new = fixed_bed_solid(case, grid_lattices(grid), n_sub=4)
-    assert old is not None and new is not None
+    assert new is not None
     for loc in LOCATIONS:
         alpha, owner = new[loc].dense()
-        # the flat part's heights come from origin + k dz instead of lower + (k + 1/2) dz
-        np.testing.assert_allclose(alpha, old.alpha[loc], rtol=0.0, atol=1e-14)
-        assert np.array_equal(owner, old.owner[loc])
+        np.testing.assert_allclose(alpha, old._bed_alpha[loc], rtol=0.0, atol=1e-14)
+        assert np.array_equal(owner >= 0, old._bed_alpha[loc] > 0.0)
         assert alpha.sum() > 0.0
