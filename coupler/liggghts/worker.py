@@ -52,7 +52,15 @@ from typing import Any
 from coupler.errors import CouplerError, ExternalCodeError
 from coupler.liggghts.library import last_error
 
-__all__ = ["STARTUP_FLOOR", "TIMEOUT_FLOOR", "TIMEOUT_MARGIN", "LiggghtsWorker", "call_timeout", "serve"]
+__all__ = [
+    "SPIN_SECONDS",
+    "STARTUP_FLOOR",
+    "TIMEOUT_FLOOR",
+    "TIMEOUT_MARGIN",
+    "LiggghtsWorker",
+    "call_timeout",
+    "serve",
+]
 
 _ENGINE = "coupler.liggghts.session:LiggghtsSession"
 
@@ -60,6 +68,11 @@ _ENGINE = "coupler.liggghts.session:LiggghtsSession"
 TIMEOUT_FLOOR = 30.0
 #: Automatic wait = this many times the expected duration of the call.
 TIMEOUT_MARGIN = 50.0
+
+#: Busy poll before a blocking wait on the socket (s), on both sides: a coupling step's
+#: message then costs no scheduler wake-up when the answer comes within it. Short, so that a
+#: waiting side gives its core back soon (the other engine's solve needs it).
+SPIN_SECONDS = 5.0e-4
 
 #: Shortest wait for the start (interpreter, LIGGGHTS's setup and the insertion), also under an
 #: explicit shorter ``timeout`` (s).
@@ -105,8 +118,27 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(3)
 
 
-def serve(conn: multiprocessing.connection.Connection, engine: str, args: tuple, kwargs: dict) -> None:
-    """Child main loop: build the engine, then answer calls until ``close`` or EOF."""
+def _ready(conn: multiprocessing.connection.Connection, limit: float, spin: float) -> bool:
+    """``conn.poll(limit)``, polling without sleeping for the first ``spin`` seconds.
+
+    A blocked process needs a wake-up by the scheduler when the message comes (tenths of a
+    millisecond on a busy machine, as long as a few exchanges of arrays); a short busy
+    poll first catches a prompt answer on a warm core, then the wait sleeps.
+    """
+    if spin > 0.0:
+        end = time.perf_counter() + min(spin, limit)
+        while time.perf_counter() < end:
+            if conn.poll(0):
+                return True
+        limit = max(0.0, limit - spin)
+    return conn.poll(None if math.isinf(limit) else limit)
+
+
+def serve(conn: multiprocessing.connection.Connection, engine: str, args: tuple, kwargs: dict,
+          spin: float = 0.0) -> None:
+    """Child main loop: build the engine, then answer calls until ``close`` or EOF.
+
+    ``spin`` (s): after each answer, poll that long without sleeping for the next call."""
     try:
         obj = _load(engine)(*args, **kwargs)
     except Exception as exc:  # reported to the parent, which raises it
@@ -116,6 +148,7 @@ def serve(conn: multiprocessing.connection.Connection, engine: str, args: tuple,
     conn.send(("ok", None))
     while True:
         try:
+            _ready(conn, math.inf, spin)
             message = conn.recv()
         except EOFError:
             break
@@ -141,10 +174,10 @@ def _child_main(fd: int, parent_pid: int) -> None:
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     conn = multiprocessing.connection.Connection(fd)
-    engine, args, kwargs, cwd = conn.recv()
+    engine, args, kwargs, cwd, spin = conn.recv()
     if cwd is not None:
         os.chdir(cwd)
-    serve(conn, engine, args, kwargs)
+    serve(conn, engine, args, kwargs, spin)
 
 
 def _process_state(pid: int) -> str:
@@ -186,6 +219,10 @@ class LiggghtsWorker:
         call's ``steps`` (see :meth:`call`). The start waits at least :data:`STARTUP_FLOOR`.
     cwd : str or Path, optional
         Working folder of the child (relative file names in the input resolve there).
+    spin : float
+        Seconds each side polls without sleeping before it blocks on the socket (this side
+        while the child steps, the child after an answer), 0: block at once. See
+        :data:`SPIN_SECONDS`.
 
     Examples
     --------
@@ -201,6 +238,7 @@ class LiggghtsWorker:
         startup_timeout: float = 600.0,
         timeout: float | None = None,
         cwd: str | Path | None = None,
+        spin: float = SPIN_SECONDS,
         **kwargs: Any,
     ) -> None:
         if error_files is None:
@@ -225,7 +263,8 @@ class LiggghtsWorker:
         self._conn = multiprocessing.connection.Connection(parent.detach())
         # a forgotten worker is killed when this object goes or the interpreter exits
         self._finalizer = weakref.finalize(self, _end, self._process)
-        self._send((engine, args, kwargs, None if cwd is None else str(cwd)))
+        self.spin = float(spin)
+        self._send((engine, args, kwargs, None if cwd is None else str(cwd), self.spin))
         self._answer(startup_timeout if timeout is None else max(timeout, STARTUP_FLOOR), "starting")
         # the start ran LIGGGHTS's first (setup) step: an upper bound of a step's time
         self.seconds_per_step = time.perf_counter() - started
@@ -280,9 +319,9 @@ class LiggghtsWorker:
         except (BrokenPipeError, ConnectionResetError, OSError):
             raise self._died() from None
 
-    def _answer(self, limit: float, doing: str) -> Any:
+    def _answer(self, limit: float, doing: str, spin: float = 0.0) -> Any:
         try:
-            ready = self._conn.poll(limit)
+            ready = _ready(self._conn, limit, spin)
         except (EOFError, OSError):
             raise self._died() from None
         if not ready:
@@ -315,7 +354,9 @@ class LiggghtsWorker:
         limit = self.timeout if self.timeout is not None else call_timeout(steps, self.seconds_per_step)
         started = time.perf_counter()
         self._send(("call", method, args, kwargs))
-        result = self._answer(limit, f"running '{method}'")
+        # while LIGGGHTS steps, poll a little longer than one step before sleeping
+        spin = self.spin if steps <= 0 else min(4.0 * self.spin + 2.0 * steps * self.seconds_per_step, 0.005)
+        result = self._answer(limit, f"running '{method}'", spin if self.spin > 0.0 else 0.0)
         if steps > 0:
             elapsed = time.perf_counter() - started
             per_step = elapsed / steps

@@ -222,7 +222,8 @@ def test_participant_interface_read_write_and_checkpoint(tmp_path):
         dem.finalize()
 
 
-def test_participant_refuses_to_restore_a_turned_body(tmp_path):
+def test_participant_restores_a_turned_body_by_reinserting_it(tmp_path):
+    """LIGGGHTS 3.8 cannot set an orientation: a checkpoint of a turned body is re-inserted."""
     require_liggghts()
     spinning = THREE_CLUMPS.replace("[[grains.bodies]]\nclass", "[[grains.bodies]]\nomega = [0.0, 0.0, 2.0]\nclass", 1)
     case = loads_case(spinning)
@@ -231,8 +232,12 @@ def test_participant_refuses_to_restore_a_turned_body(tmp_path):
     try:
         checkpoint = dem.get_state()
         dem.advance(0.001)
-        with pytest.raises(CouplerError, match="cannot restore body orientations"):
-            dem.set_state(checkpoint)
+        turned = dem.read("quaternion")
+        assert np.abs(turned[0] - checkpoint["quaternion"][0]).max() > 1e-4  # 2 mrad about z
+        dem.set_state(checkpoint)
+        assert np.abs(dem.read("quaternion") - checkpoint["quaternion"]).max() < 1e-13
+        dem.advance(0.001)
+        assert np.abs(dem.read("quaternion") - turned).max() < 1e-12
     finally:
         dem.finalize()
 
