@@ -214,3 +214,24 @@ def test_rough_bed_is_one_immovable_body_and_contacts_are_optional(tmp_path):
     assert not any("zplane 0.02" in line for line in lines)
     assert CONTACT_COMPUTES in inp.text
     assert "pair/gran/local" not in write_input(case, tmp_path / "plain").text
+
+
+def test_a_template_placeholder_the_writer_does_not_fill_is_one_line(tmp_path, monkeypatch):
+    """The case name is no longer filled in (no case string reaches the input)."""
+    folder = tmp_path / "templates"
+    folder.mkdir()
+    (folder / "in.clumps").write_text("# case ${case_name}\natom_style granular\n")
+    monkeypatch.setenv("COUPLER_LIGGGHTS_TEMPLATES", str(folder))
+    with pytest.raises(CouplerError) as info:
+        write_input(loads_case(CASE), tmp_path / "w")
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{folder / 'in.clumps'}: placeholder 'case_name' is not one the writer fills")
+
+
+def test_sphere_files_are_named_relative_to_the_work_folder(tmp_path):
+    work = tmp_path / "a folder with spaces; shell touch x"
+    text = write_input(loads_case(CASE), work).text
+    assert str(tmp_path) not in text and "shell" not in text
+    assert re.search(r"spheres file class1\.spheres ", text)
+    assert (work / "class1.spheres").is_file()
