@@ -51,6 +51,8 @@ __all__ = [
     "write_rectilinear_vtr",
     "PvdSeries",
     "BODY_SERIES",
+    "clear_open_flags",
+    "extract_frame",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -127,6 +129,7 @@ class ResultsWriter:
         fluid: FluidMeta | None = None,
         contacts: bool = False,
         attrs: Mapping[str, object] | None = None,
+        chunk_frames: int | None = None,
     ) -> None:
         self.path = Path(path)
         if self.path.exists():
@@ -152,7 +155,7 @@ class ResultsWriter:
                 g.create_dataset("mass", data=np.asarray(bodies.mass, dtype="f8"))
             g.attrs["class_names"] = list(bodies.class_names)
             g.create_dataset("exit_time", data=np.full(n, np.nan))
-            frames_per_chunk = max(1, min(64, 2**20 // max(1, n * 32)))
+            frames_per_chunk = chunk_frames or max(1, min(64, 2**20 // max(1, n * 32)))
             for name, width in BODY_SERIES.items():
                 g.create_dataset(
                     name,
@@ -190,6 +193,59 @@ class ResultsWriter:
         f.flush()
         self.frames = 0
         self.fluid_frames = 0
+
+    @classmethod
+    def reopen(cls, path: str | Path, frames: int, fluid_frames: int, time: float) -> ResultsWriter:
+        """Continue a file after a checkpoint: keep its first ``frames`` frames and
+        ``fluid_frames`` snapshots, drop what came later (written after the checkpoint), and clear
+        the exit times later than ``time`` (s), so that a resumed run writes each frame once.
+        """
+        self = cls.__new__(cls)
+        self.path = Path(path)
+        try:
+            self._file = h5py.File(self.path, "r+", libver="latest")
+        except OSError:
+            # a killed writer leaves the file marked open: clear the marks and try again
+            if not clear_open_flags(self.path):
+                raise
+            self._file = h5py.File(self.path, "r+", libver="latest")
+        f = self._file
+        written = int(f["time"].shape[0])
+        if written < frames:
+            f.close()
+            raise ValueError(f"{self.path}: holds {written} frames, the checkpoint needs {frames}")
+        f["time"].resize(frames, axis=0)
+        self._bodies = None
+        self.n_bodies = 0
+        if "bodies" in f:
+            g = f["bodies"]
+            self.n_bodies = int(g["diameter"].shape[0])
+            self._bodies = BodiesMeta(g["diameter"][...], g["class"][...], list(g.attrs["class_names"]))
+            for name in BODY_SERIES:
+                g[name].resize(frames, axis=0)
+            exit_time = g["exit_time"][...]
+            exit_time[exit_time > time] = np.nan
+            g["exit_time"][...] = exit_time
+        self._contacts = "contacts" in f
+        if self._contacts:
+            g = f["contacts"]
+            offsets = g["frame_offset"]
+            offsets.resize(frames + 1, axis=0)
+            rows = int(offsets[frames])
+            for name in ("body_pair", "force", "point"):
+                g[name].resize(rows, axis=0)
+        self._fluid = None
+        if "fluid" in f:
+            g = f["fluid"]
+            names = tuple(k for k in g if k not in ("time", "x", "y", "z"))
+            self._fluid = FluidMeta(g["x"][...], g["y"][...], g["z"][...], names)
+            for name in (*names, "time"):
+                g[name].resize(fluid_frames, axis=0)
+        f.swmr_mode = True
+        f.flush()
+        self.frames = frames
+        self.fluid_frames = fluid_frames if self._fluid is not None else 0
+        return self
 
     # -- frames ------------------------------------------------------------------------
     def write_frame(
@@ -292,6 +348,76 @@ class ResultsWriter:
         self.close()
 
 
+def _lookup3(data: bytes, initval: int = 0) -> int:
+    """Bob Jenkins's lookup3 ``hashlittle`` (byte order independent form), HDF5's metadata checksum."""
+    mask = 0xFFFFFFFF
+
+    def rot(x: int, k: int) -> int:
+        return ((x << k) | (x >> (32 - k))) & mask
+
+    length = len(data)
+    a = b = c = (0xDEADBEEF + length + initval) & mask
+    i = 0
+    while length > 12:
+        a = (a + int.from_bytes(data[i:i + 4], "little")) & mask
+        b = (b + int.from_bytes(data[i + 4:i + 8], "little")) & mask
+        c = (c + int.from_bytes(data[i + 8:i + 12], "little")) & mask
+        a = (a - c) & mask; a ^= rot(c, 4); c = (c + b) & mask  # noqa: E702
+        b = (b - a) & mask; b ^= rot(a, 6); a = (a + c) & mask  # noqa: E702
+        c = (c - b) & mask; c ^= rot(b, 8); b = (b + a) & mask  # noqa: E702
+        a = (a - c) & mask; a ^= rot(c, 16); c = (c + b) & mask  # noqa: E702
+        b = (b - a) & mask; b ^= rot(a, 19); a = (a + c) & mask  # noqa: E702
+        c = (c - b) & mask; c ^= rot(b, 4); b = (b + a) & mask  # noqa: E702
+        length -= 12
+        i += 12
+    if length == 0:
+        return c
+    tail = data[i:i + length] + bytes(12 - length)
+    a = (a + int.from_bytes(tail[0:4], "little")) & mask
+    b = (b + int.from_bytes(tail[4:8], "little")) & mask
+    c = (c + int.from_bytes(tail[8:12], "little")) & mask
+    for x, y, k in (("c", "b", 14), ("a", "c", 11), ("b", "a", 25), ("c", "b", 16), ("a", "c", 4), ("b", "a", 14),
+                    ("c", "b", 24)):
+        v = {"a": a, "b": b, "c": c}
+        v[x] ^= v[y]
+        v[x] = (v[x] - rot(v[y], k)) & mask
+        a, b, c = v["a"], v["b"], v["c"]
+    return c
+
+
+def clear_open_flags(path: str | Path) -> bool:
+    """Clear the "open for write / SWMR write" flags a killed writer leaves in ``results.h5``.
+
+    HDF5 refuses to open such a file except for SWMR reading (its tool ``h5clear`` clears the
+    flags; it is not installed here). The flags are one byte of the version 2/3 superblock
+    (file consistency flags, byte 11), which is followed by four addresses and a lookup3 checksum
+    (HDF5 file format specification, "Version 2 Superblock"); this rewrites the byte and the
+    checksum in place. Every frame the writer flushed stays readable.
+
+    Returns
+    -------
+    bool
+        Whether flags were set (and are now cleared).
+    """
+    path = Path(path)
+    with open(path, "r+b") as fh:
+        head = fh.read(12)
+        if len(head) < 12 or head[:8] != b"\x89HDF\r\n\x1a\n" or head[8] not in (2, 3):
+            raise ValueError(f"{path}: not an HDF5 file with a version 2/3 superblock at offset 0")
+        size = 12 + 4 * head[9]
+        fh.seek(0)
+        block = bytearray(fh.read(size + 4))
+        if block[11] == 0:
+            return False
+        block[11] = 0
+        block[size:size + 4] = _lookup3(bytes(block[:size])).to_bytes(4, "little")
+        fh.seek(0)
+        fh.write(block)
+        fh.flush()
+        os.fsync(fh.fileno())
+    return True
+
+
 class ResultsReader:
     """Read ``results.h5`` (also while a run writes it: SWMR read)."""
 
@@ -318,6 +444,18 @@ class ResultsReader:
     @property
     def has_fluid(self) -> bool:
         return "fluid" in self._file
+
+    @property
+    def fluid_fields(self) -> tuple[str, ...]:
+        """Names of the stored fluid snapshot fields."""
+        if "fluid" not in self._file:
+            return ()
+        return tuple(k for k in self._file["fluid"] if k not in ("time", "x", "y", "z"))
+
+    @property
+    def body_datasets(self) -> tuple[str, ...]:
+        """Names of the ``/bodies`` datasets."""
+        return tuple(self._file["bodies"]) if "bodies" in self._file else ()
 
     def bodies(self, name: str) -> npt.NDArray:
         """A body dataset, cut to the frames whose time was written."""
@@ -469,3 +607,51 @@ class PvdSeries:
             '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
             f"<Collection>\n{body}</Collection>\n</VTKFile>\n",
         )
+
+
+def extract_frame(source: str | Path, target: str | Path, frame: int = -1) -> Path:
+    """Write one frame of a run's bodies (and the run's case) into a new small ``results.h5``.
+
+    Used to ship a settled bed that a scene starts from (``grains.initial = { run = "..." }``):
+    poses, velocities, the per-body series, exit times and the run's ``case_toml`` (so that the
+    classes can be checked); no contacts, no fluid.
+    """
+    source, target = Path(source), Path(target)
+    with ResultsReader(source) as r:
+        n = r.n_frames
+        k = frame if frame >= 0 else n + frame
+        if not (r.has_bodies and 0 <= k < n):
+            raise ValueError(f"{source}: no body frame {frame} (frames: {n})")
+        attrs = r.attrs
+        t = float(r.time[k])
+        series = {name: r.bodies(name)[k] for name in BODY_SERIES}
+        meta = BodiesMeta(r.bodies("diameter"), r.bodies("class"), r.class_names,
+                          r.bodies("mass") if "mass" in r.body_datasets else None)
+        exit_time = r.bodies("exit_time")
+    with ResultsWriter(target, backend=str(attrs["backend"]), case_toml=str(attrs["case_toml"]), bodies=meta,
+                       attrs={"extracted_from": str(source), "extracted_frame": k}, chunk_frames=1) as w:
+        w.write_frame(t, **series)
+        left = np.isfinite(exit_time) & (exit_time <= t)
+        for b in np.flatnonzero(left):
+            w.mark_exit([b], float(exit_time[b]))
+    return target
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m coupler.results extract SOURCE TARGET [--frame N]`` (see :func:`extract_frame`)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m coupler.results")
+    sub = parser.add_subparsers(dest="verb", required=True)
+    p = sub.add_parser("extract", help="write one frame of a run's bodies into a new small results.h5")
+    p.add_argument("source", type=Path)
+    p.add_argument("target", type=Path)
+    p.add_argument("--frame", type=int, default=-1)
+    args = parser.parse_args(argv)
+    path = extract_frame(args.source, args.target, args.frame)
+    print(f"{path}: {path.stat().st_size / 1024:.0f} kB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
