@@ -50,3 +50,16 @@ class FakeLiggghts:
 
     def divide(self, a: float, b: float) -> float:
         return a / b
+
+    def sleep(self, seconds: float) -> float:
+        """A call that takes ``seconds`` (a hung engine, for the timeout tests)."""
+        import time
+
+        time.sleep(seconds)
+        return seconds
+
+    def main_module(self) -> str:
+        """The child's ``__main__`` file (``python -c``: none)."""
+        import sys
+
+        return str(getattr(sys.modules["__main__"], "__file__", "<none>"))

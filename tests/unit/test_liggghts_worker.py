@@ -91,3 +91,39 @@ def test_last_error_joins_continuation_lines_and_cause(tmp_path):
                      "ERROR: This error is fatal (./src/cfd_datacoupling.cpp:180)\n")
     assert last_error(tmp_path / "missing", other).startswith("LIGGGHTS could not find property foo")
     assert last_error(tmp_path / "missing") is None
+
+
+def test_a_hung_engine_is_reported_within_the_timeout_and_killed(tmp_path):
+    import time
+
+    dem = _worker(tmp_path, timeout=1.0)
+    pid = dem.pid
+    started = time.monotonic()
+    with pytest.raises(ExternalCodeError) as info:
+        dem.call("sleep", 30.0)
+    waited = time.monotonic() - started
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"LIGGGHTS worker (pid {pid}) did not answer within 1 s while running 'sleep'")
+    assert 1.0 <= waited < 3.0  # the limit, plus the kill and reap
+    assert not dem.alive
+    dem.close()
+
+
+def test_a_stopped_engine_is_named_stopped(tmp_path):
+    import signal
+
+    dem = _worker(tmp_path, timeout=1.0)
+    os.kill(dem.pid, signal.SIGSTOP)
+    with pytest.raises(ExternalCodeError, match=r"is stopped \(SIGSTOP\) within 1 s"):
+        dem.call("state")
+    assert not dem.alive
+    dem.close()
+
+
+def test_the_worker_does_not_import_the_callers_main(tmp_path):
+    """The child is a fresh interpreter: nothing of this process's __main__ runs there."""
+    with _worker(tmp_path, spin=0.0) as dem:
+        assert dem.call("divide", 3.0, 2.0) == 1.5
+        main = dem.call("main_module")
+    assert main in ("<none>", "<string>", "-c")
