@@ -70,9 +70,10 @@ TIMEOUT_FLOOR = 30.0
 TIMEOUT_MARGIN = 50.0
 
 #: Busy poll before a blocking wait on the socket (s), on both sides: a coupling step's
-#: message then costs no scheduler wake-up when the answer comes within it. Short, so that a
-#: waiting side gives its core back soon (the other engine's solve needs it).
-SPIN_SECONDS = 5.0e-4
+#: message then costs no scheduler wake-up when the answer comes within it. Off by default:
+#: it pays only with a free core per process; on the shared 2-core machine at load 3 it made
+#: the coupling step 3x slower (benchmarks/liggghts_driver.py, README).
+SPIN_SECONDS = 0.0
 
 #: Shortest wait for the start (interpreter, LIGGGHTS's setup and the insertion), also under an
 #: explicit shorter ``timeout`` (s).
@@ -356,7 +357,13 @@ class LiggghtsWorker:
         self._send(("call", method, args, kwargs))
         # while LIGGGHTS steps, poll a little longer than one step before sleeping
         spin = self.spin if steps <= 0 else min(4.0 * self.spin + 2.0 * steps * self.seconds_per_step, 0.005)
-        result = self._answer(limit, f"running '{method}'", spin if self.spin > 0.0 else 0.0)
+        try:
+            result = self._answer(limit, f"running '{method}'", spin if self.spin > 0.0 else 0.0)
+        except KeyboardInterrupt:
+            # Ctrl-C while LIGGGHTS works: end it now, not at interpreter exit
+            self._kill()
+            self._closed = True
+            raise
         if steps > 0:
             elapsed = time.perf_counter() - started
             per_step = elapsed / steps
