@@ -8,6 +8,7 @@ import pytest
 from coupler.native import fluid_kernels as fk
 from coupler.native.fluid_boundaries import FluidBoundaries, pad_cells, pad_faces
 from coupler.native.grid import Grid, divergence_ccc
+from tests.unit import fluid_kernel_references as ref
 
 SHAPE = (6, 5, 4)
 
@@ -35,7 +36,7 @@ def test_momentum_tendency_matches_numpy_reference(limiter: int, mass_form: int)
     out = np.empty((nx + 1, ny, nz))
     args = (up, vp, wp, *fluxes, pp, rhop, rho_adv, mup, 0.01, 0.02, 0.015, -9.81, limiter, mass_form)
     fk.momentum_tendency_x(*args, out)
-    slow = fk.momentum_tendency_x_reference(*args)
+    slow = ref.momentum_tendency_x_reference(*args)
     assert np.max(np.abs(out - slow)) <= 1e-12 * np.max(np.abs(slow))
 
 
@@ -55,7 +56,7 @@ def test_momentum_tendency_on_permuted_views_matches_reference() -> None:
         wp.transpose(t), up.transpose(t), vp.transpose(t), *(f.transpose(t) for f in order),
         *(c.transpose(t) for c in cells), 0.015, 0.01, 0.02, -9.81, fk.LIMITER_VAN_LEER, 1, out.transpose(t),
     )
-    slow = fk.momentum_tendency_x_reference(
+    slow = ref.momentum_tendency_x_reference(
         np.ascontiguousarray(wp.transpose(t)), np.ascontiguousarray(up.transpose(t)),
         np.ascontiguousarray(vp.transpose(t)), *(np.ascontiguousarray(f.transpose(t)) for f in order),
         *(np.ascontiguousarray(c.transpose(t)) for c in cells), 0.015, 0.01, 0.02, -9.81, fk.LIMITER_VAN_LEER, 1,
@@ -71,7 +72,7 @@ def test_smagorinsky_matches_numpy_reference_and_vanishes_for_rigid_rotation() -
     wp = _padded(rng, (nx, ny, nz + 1))
     out = np.empty(SHAPE)
     fk.smagorinsky_viscosity(up, vp, wp, 0.01, 0.02, 0.015, 2.5e-5, out)
-    slow = fk.smagorinsky_viscosity_reference(up, vp, wp, 0.01, 0.02, 0.015, 2.5e-5)
+    slow = ref.smagorinsky_viscosity_reference(up, vp, wp, 0.01, 0.02, 0.015, 2.5e-5)
     assert np.max(np.abs(out - slow)) <= 1e-12 * np.max(slow)
     # rigid rotation about z: u = -Omega y, v = Omega x has zero strain rate
     h = 0.01
@@ -132,7 +133,7 @@ def test_vof_matches_reference_conserves_volume_and_stays_bounded() -> None:
         fluxes = tuple(np.empty_like(c) for c in (u, v, w))
         fk.vof_fct_update(ap, u, v, w, dt, 0.01, 0.01, 0.01, fk.LIMITER_SUPERBEE, periodic, out, *fluxes)
         if step == 0:
-            slow, slow_fluxes = fk.vof_fct_update_reference(
+            slow, slow_fluxes = ref.vof_fct_update_reference(
                 ap, u, v, w, dt, 0.01, 0.01, 0.01, fk.LIMITER_SUPERBEE, periodic
             )
             assert np.max(np.abs(out - slow)) <= 1e-14
