@@ -110,28 +110,60 @@ class VolumeOfFluid:
         return float(np.sum(alpha_ccc)) * self.grid.cell_volume
 
     def surface_tension_force(
-        self, alpha_ccc: FloatArray, sigma: float
+        self, alpha_ccc: FloatArray, sigma: float, smoothing: int = 2
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Continuum surface force ``sigma kappa grad(alpha)`` on the faces (N/m3).
 
+        Parameters
+        ----------
+        alpha_ccc : (nx, ny, nz) array
+            Water fraction (-).
+        sigma : float
+            Surface tension coefficient (N/m).
+        smoothing : int
+            Passes of the (1, 2, 1) / 4 filter per axis applied to alpha before the curvature.
+
         Notes
         -----
-        Normal ``n = grad(alpha) / |grad(alpha)|`` by central differences at cell centres,
-        curvature ``kappa = -div(n)``, face values by two-point means (Brackbill et al. 1992).
+        Brackbill, Kothe & Zemach (1992): normal ``n = grad(alpha_s) / |grad(alpha_s)|`` by central
+        differences of a smoothed fraction ``alpha_s`` (the curvature of a sharp VOF field is
+        noise), curvature ``kappa = -div(n)`` at cell centres, taken to a face as the mean of its
+        two cells weighted by ``|grad(alpha_s)|`` (the cell nearer the interface counts more);
+        the force ``sigma kappa_f (alpha_{i+1} - alpha_i) / h`` uses the face difference of the
+        *unsmoothed* fraction, the same two-point difference as the pressure gradient, so that a
+        discrete pressure jump can balance it exactly (balanced force, Francois et al. 2006,
+        J. Comput. Phys. 213, 141-173).
         """
         grid = self.grid
         ap = pad_cells(alpha_ccc, grid, self.boundaries)[1:-1, 1:-1, 1:-1]
-        grads = [np.gradient(ap, grid.spacing[a], axis=a) for a in range(3)]
-        norm = np.sqrt(sum(g * g for g in grads)) + 1e-12 / min(grid.spacing)
+        smooth = ap.copy()
+        active = [a for a in range(3) if grid.shape[a] > 1]
+        for _ in range(smoothing):
+            for a in active:
+                edge = np.concatenate((np.take(smooth, [0], axis=a), smooth, np.take(smooth, [-1], axis=a)), axis=a)
+                n = smooth.shape[a]
+                lo = np.take(edge, np.arange(0, n), axis=a)
+                mid = np.take(edge, np.arange(1, n + 1), axis=a)
+                hi = np.take(edge, np.arange(2, n + 2), axis=a)
+                smooth = 0.25 * lo + 0.5 * mid + 0.25 * hi
+        grads = [np.gradient(smooth, grid.spacing[a], axis=a) if a in active else np.zeros_like(smooth) for a in range(3)]
+        magnitude = np.sqrt(sum(g * g for g in grads))
+        norm = magnitude + 1e-12 / min(grid.spacing)
         normals = [g / norm for g in grads]
-        kappa = -sum(np.gradient(normals[a], grid.spacing[a], axis=a) for a in range(3))
+        kappa = -sum(np.gradient(normals[a], grid.spacing[a], axis=a) for a in active)
         forces = []
         for axis in range(3):
             lo = [slice(1, -1)] * 3
             hi = [slice(1, -1)] * 3
             lo[axis] = slice(0, -1)
             hi[axis] = slice(1, None)
-            kappa_face = 0.5 * (kappa[tuple(lo)] + kappa[tuple(hi)])
+            w_lo, w_hi = magnitude[tuple(lo)], magnitude[tuple(hi)]
+            weight = w_lo + w_hi
+            kappa_face = np.where(
+                weight > 0.0,
+                (w_lo * kappa[tuple(lo)] + w_hi * kappa[tuple(hi)]) / np.where(weight > 0.0, weight, 1.0),
+                0.0,
+            )
             grad_face = (ap[tuple(hi)] - ap[tuple(lo)]) / grid.spacing[axis]
             forces.append(sigma * kappa_face * grad_face)
         return tuple(forces)
