@@ -146,7 +146,9 @@ class VolumeOfFluid:
                 mid = np.take(edge, np.arange(1, n + 1), axis=a)
                 hi = np.take(edge, np.arange(2, n + 2), axis=a)
                 smooth = 0.25 * lo + 0.5 * mid + 0.25 * hi
-        grads = [np.gradient(smooth, grid.spacing[a], axis=a) if a in active else np.zeros_like(smooth) for a in range(3)]
+        grads = [
+            np.gradient(smooth, grid.spacing[a], axis=a) if a in active else np.zeros_like(smooth) for a in range(3)
+        ]
         magnitude = np.sqrt(sum(g * g for g in grads))
         norm = magnitude + 1e-12 / min(grid.spacing)
         normals = [g / norm for g in grads]
