@@ -97,3 +97,43 @@ def score(t_sim: FloatArray, z_sim: FloatArray) -> DamBreakScore:
     t_hi = float(np.interp(SPEED_Z[1], MARTIN_MOYCE_Z, MARTIN_MOYCE_T))
     speed_exp = (SPEED_Z[1] - SPEED_Z[0]) / (t_hi - t_lo)
     return DamBreakScore(shift, errors(shift), errors(0.0), float(speed_sim), float(speed_exp))
+
+
+def front_position(alpha_bottom: FloatArray, faces_x: FloatArray) -> float:
+    """Distance (m) from the back wall to the far face of the farthest cell of the floor row whose
+    water fraction exceeds 1/2 (``alpha_bottom`` over x, ``faces_x`` the x-faces)."""
+    wet = np.flatnonzero(alpha_bottom > 0.5)
+    return float(faces_x[wet[-1] + 1] - faces_x[0]) if wet.size else 0.0
+
+
+def native_front(cells_across: int, cfl: float, t_end: float = 3.4, a: float = 0.05715) -> dict:
+    """The native 2-D slab dam break: column a x 2a in a tank 4.25 a x 2.25 a, no-slip walls, open top,
+    ``cells_across`` cells across a, run to ``T = t_end``. Returns T, Z, the relative change of the
+    water volume and the extremes of the water fraction."""
+    from coupler.native.fluid import FluidModel
+    from coupler.native.fluid_boundaries import FluidBoundaries
+    from coupler.native.free_surface import initial_water_fraction
+    from coupler.native.grid import Grid
+
+    n = cells_across
+    h = a / n
+    grid = Grid((0.0, 0.0, 0.0), (int(round(4.25 * n)), 1, int(round(2.25 * n))), (h, h, h), (False, True, False))
+    bounds = FluidBoundaries.uniform("no_slip", y_min="periodic", y_max="periodic", z_max="atmosphere")
+    alpha = initial_water_fraction(grid, None, ((0.0, -1.0, 0.0), (a, 1.0, 2.0 * a)))
+    model = FluidModel(grid, bounds, alpha_ccc=alpha, advection="tvd", cfl=cfl)
+    volume = model.water_volume()
+    scale = np.sqrt(2.0 * 9.81 / a)
+    faces = grid.faces(0)
+    samples = [(0.0, front_position(model.alpha_ccc[:, :, 0].mean(axis=1), faces) / a)]
+    alpha_min, alpha_max = 0.0, 1.0
+    stop = t_end / scale
+    while model.time < stop:
+        model.step(min(model.stable_dt(), stop - model.time))
+        samples.append((model.time * scale, front_position(model.alpha_ccc[:, :, 0].mean(axis=1), faces) / a))
+        alpha_min = min(alpha_min, float(model.alpha_ccc.min()))
+        alpha_max = max(alpha_max, float(model.alpha_ccc.max()))
+    t_sim, z_sim = np.array(samples).T
+    return {
+        "T": t_sim, "Z": z_sim, "volume_change": abs(model.water_volume() - volume) / volume,
+        "alpha_min": alpha_min, "alpha_max": alpha_max, "steps": model.steps,
+    }

@@ -145,42 +145,65 @@ def test_channel_flow_body_force_on_pimplefoam(tmp_path: Path) -> None:
     assert np.all(mean_u[1:] > 0.95 * a * t[1:])
 
 
-# Martin & Moyce (1952), Phil. Trans. R. Soc. A 244, Fig. 3: surge front of a collapsing column of
-# width a and height 2a, Z = z/a against T = t sqrt(2 g / a); the a = 2.25 in (0.05715 m) series, as
-# tabulated in /work/shared/reference/dam_break_martin_moyce_1952.csv (copied here, the tests do not
-# read /work/shared).
-MARTIN_MOYCE = np.array([
-    [0.832, 1.217], [1.219, 1.474], [1.997, 2.292], [2.547, 2.995], [3.345, 4.134], [4.034, 4.944],
-])
+DAM_BREAK_SLAB = """
+name = "dam_break_slab"
+description = "The native dam-break slab of tests/validation/test_fluid_dam_break.py on interFoam."
+[domain]
+upper = [{lx}, {h}, {lz}]
+cell_size = {h}
+[fluid]
+free_surface = true
+water_region = {{ lower = [0.0, 0.0, 0.0], upper = [{a}, {h}, {col}] }}
+[boundaries]
+y_min = {{ type = "free_slip" }}
+y_max = {{ type = "free_slip" }}
+z_max = {{ type = "atmosphere" }}
+[time]
+end = {t_end}
+cfl = 0.5
+[output]
+interval = {interval}
+fields = ["alpha_water"]
+vtk = false
+[coupling]
+backend = "external"
+"""
 
 
-def test_dam_break_front_against_martin_moyce(tmp_path: Path) -> None:
-    """cases/dam_break.toml (a = 0.1 m) on interFoam at 0.005 m cells (a / dx = 20), adaptive dt.
-
-    The front speed dZ/dT between T = 1.4 and 2.8 (t = 0.1 and 0.2 s) matches the experiment to
-    10 %; the simulated front leads the measured one by less than 0.45 a, the known lag of the
-    experiment's release (simulations of this test typically lead by 0.2-0.4 a).
-    """
+def test_dam_break_front_against_martin_moyce_and_native(tmp_path: Path) -> None:
+    """The native dam-break slab (a = 0.05715 m, 40 cells across a, tank 4.25 a x 2.25 a, no-slip
+    walls, open top, CFL 0.5, T <= 3.4) on interFoam, judged by the criterion of the native test
+    (``tests/dam_break_criterion.py``: one shift dT in [0, 0.3], shifted error <= 5 %, front speed
+    within 7 %, raw error <= 20 %), and code to code: interFoam's shift within 0.1 of native's and
+    the two shifted fronts within 5 % of each other at the data times."""
     require_openfoam()
-    a, dx = 0.1, 0.005
-    case = load_case(CASES / "dam_break.toml", overrides=(
-        f"domain.cell_size={dx}", "time.end=0.2", "output.interval=0.1", "coupling.backend=external",
-        "output.vtk=false"))
-    run_foam(case, tmp_path / "mm")
-    with ResultsReader(tmp_path / "mm" / "results.h5") as reader:
-        t = reader.fluid_time
-        x = reader.fluid_coordinates[0]
-        bottom = reader.fluid("alpha_water")[:, :, 0, 0]  # the row of cells on the floor
-    front = np.array([x[np.flatnonzero(row > 0.5).max()] + 0.5 * dx for row in bottom]) / a
-    T = t * np.sqrt(2 * 9.81 / a)
-    np.testing.assert_allclose(T, [0.0, 1.4007, 2.8014], rtol=1e-4, atol=0)
-    assert front[0] == 1.0
-    measured = np.interp(T[1:], MARTIN_MOYCE[:, 0], MARTIN_MOYCE[:, 1])
-    speed_sim = (front[2] - front[1]) / (T[2] - T[1])
-    speed_exp = (measured[1] - measured[0]) / (T[2] - T[1])
-    assert abs(speed_sim / speed_exp - 1.0) < 0.10
-    lead = front[1:] - measured
-    assert np.all(lead > 0.0) and np.all(lead < 0.45)
+    from tests.dam_break_criterion import FIT_WINDOW, MARTIN_MOYCE_T, front_position, native_front, score
+
+    a, cells = 0.05715, 40
+    h = a / cells
+    scale = np.sqrt(2.0 * 9.81 / a)
+    t_end = 3.4 / scale
+    text = DAM_BREAK_SLAB.format(
+        lx=repr(170 * h), lz=repr(90 * h), h=repr(h), a=repr(a), col=repr(2.0 * a), t_end=repr(t_end),
+        interval=repr(t_end / 68),
+    )
+    run_foam(loads_case(text, source="dam_break_slab.toml"), tmp_path / "db")
+    with ResultsReader(tmp_path / "db" / "results.h5") as reader:
+        t = np.asarray(reader.fluid_time)
+        x = np.asarray(reader.fluid_coordinates[0])
+        bottom = np.asarray(reader.fluid("alpha_water"))[:, :, :, 0].mean(axis=2)  # floor row, over y
+    faces = np.append(x - 0.5 * h, x[-1] + 0.5 * h)
+    foam = score(t * scale, np.array([front_position(row, faces) for row in bottom]) / a)
+    native_run = native_front(cells, 0.5)
+    native = score(native_run["T"], native_run["Z"])
+    print(f"interFoam dam break, 40 cells across a: {foam}")
+    print(f"native dam break, 40 cells across a: {native}")
+    assert not foam.failures(), (foam.failures(), str(foam))
+    assert abs(foam.shift - native.shift) <= 0.1, (foam.shift, native.shift)
+    times = MARTIN_MOYCE_T[(FIT_WINDOW[0] <= MARTIN_MOYCE_T) & (FIT_WINDOW[1] >= MARTIN_MOYCE_T)]
+    z_foam = np.interp(times - foam.shift, t * scale, np.array([front_position(r, faces) for r in bottom]) / a)
+    z_native = np.interp(times - native.shift, native_run["T"], native_run["Z"])
+    assert np.max(np.abs(z_foam / z_native - 1.0)) <= 0.05, (z_foam, z_native)
 
 
 HYDRO = """
