@@ -1,0 +1,79 @@
+"""Native inflow and outflow of the flume, quantitatively (issue 15, item 4).
+
+* Mass: once steady, the water discharge ``Q(x) = sum alpha_f u dy dz`` through every
+  cross-section of an open channel equals the inflow ``U d W`` written into the case, to 0.5 %.
+* Hydrograph: the volume flux through the inflow face follows the case's Q(t) table at every step,
+  as OpenFOAM's inlet does (``tests/integration/test_foam_cases.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coupler.case import loads_case
+from coupler.native.fluid import FluidModel
+
+CHANNEL = """
+name = "slab_channel"
+[domain]
+upper = [1.0, 0.01, 0.2]
+cell_size = 0.01
+[fluid]
+free_surface = true
+water_depth = 0.1
+initial_velocity = [{u0}, 0.0, 0.0]
+[boundaries]
+x_min = {{ type = "inflow", {inflow}, depth = 0.1 }}
+x_max = {{ type = "outflow" }}
+y_min = {{ type = "periodic" }}
+y_max = {{ type = "periodic" }}
+z_max = {{ type = "atmosphere" }}
+[time]
+end = 1.0
+cfl = 0.5
+"""
+
+SPEED, DEPTH, WIDTH = 1.4, 0.1, 0.01  # the shipped open_channel's inlet (m/s, m), a one-cell slab (m)
+
+
+def _water_discharge(model: FluidModel) -> np.ndarray:
+    """Water volume flux (m3/s) through each x-face: face water fraction (two-cell mean) times u."""
+    _, dy, dz = model.grid.spacing
+    return (model._face_average(model.alpha_ccc, 0) * model.u_fcc).sum(axis=(1, 2)) * dy * dz
+
+
+@pytest.mark.slow
+def test_steady_channel_carries_the_inflow_through_every_cross_section() -> None:
+    """Supercritical slab (Fr = 1.41) over a no-slip floor: 2 s (2.8 flow-throughs); the mean of
+    the last 0.5 s through each of the 101 x-faces within 0.5 % of U d W."""
+    case = loads_case(CHANNEL.format(u0=SPEED, inflow=f"velocity = {SPEED}"), source="channel.toml")
+    model = FluidModel.from_case(case)
+    volume_flux = []
+    while model.time < 2.0:
+        model.step(min(model.stable_dt(), 2.0 - model.time))
+        if model.time > 1.5:
+            volume_flux.append(_water_discharge(model))
+    q = np.mean(volume_flux, axis=0)
+    q_in = SPEED * DEPTH * WIDTH
+    error = np.abs(q / q_in - 1.0)
+    print(f"steady channel: max |Q(x) / Q_in - 1| = {error.max():.2e} over {q.size} cross-sections")
+    assert error.max() <= 5e-3, error.max()
+    # and it is steady: the last sample within 0.5 % of the mean
+    assert np.max(np.abs(volume_flux[-1] / q - 1.0)) <= 5e-3
+
+
+def test_inflow_face_follows_the_hydrograph() -> None:
+    """Q(t) from 0.001 to 0.003 m3/s over 0.1 s: the inflow face carries Q(t) at every step."""
+    table = [[0.0, 0.001], [0.1, 0.003]]
+    case = loads_case(CHANNEL.format(u0=0.0, inflow=f"hydrograph = {table}"), source="hydro.toml")
+    model = FluidModel.from_case(case)
+    _, dy, dz = model.grid.spacing
+    checked = 0
+    while model.time < 0.1:
+        model.step(min(model.stable_dt(), 0.1 - model.time))
+        expected = float(np.interp(model.time, *np.array(table).T))
+        inflow = float(model.u_fcc[0].sum()) * dy * dz
+        assert abs(inflow - expected) <= 1e-12 * expected, (model.time, inflow, expected)
+        checked += 1
+    assert checked >= 10
