@@ -82,6 +82,23 @@ MUTATIONS = (
     ),
 )
 
+MUTATIONS += (
+    Mutation(
+        "no_momentum_advection",
+        "coupler/native/fluid_kernels.py",
+        "out[i, j, k] = -advection + viscous + body_x - pressure",
+        "out[i, j, k] = viscous + body_x - pressure",
+        ("tests/validation/test_fluid_dam_break.py", "-k", "matches_martin_moyce"),
+    ),
+    Mutation(
+        "inflow_depth_one_percent_low",
+        "coupler/native/fluid_boundaries.py",
+        "            level = b.base + b.depth\n",
+        "            level = b.base + 0.99 * b.depth\n",
+        ("tests/validation/test_fluid_flume_boundaries.py",),
+    ),
+)
+
 BLOW_UP_MARKERS = ("blow-up", "not finite")
 
 

@@ -184,8 +184,9 @@ def test_dam_break_front_against_martin_moyce_and_native(tmp_path: Path) -> None
     scale = np.sqrt(2.0 * 9.81 / a)
     t_end = 3.4 / scale
     text = DAM_BREAK_SLAB.format(
-        lx=repr(170 * h), lz=repr(90 * h), h=repr(h), a=repr(a), col=repr(2.0 * a), t_end=repr(t_end),
-        interval=repr(t_end / 68),
+        lx=repr(float(170 * h)), lz=repr(float(90 * h)), h=repr(float(h)), a=repr(a), col=repr(2.0 * a),
+        t_end=repr(float(t_end)),
+        interval=repr(float(t_end / 68)),
     )
     run_foam(loads_case(text, source="dam_break_slab.toml"), tmp_path / "db")
     with ResultsReader(tmp_path / "db" / "results.h5") as reader:
