@@ -77,3 +77,36 @@ def test_inflow_face_follows_the_hydrograph() -> None:
         assert abs(inflow - expected) <= 1e-12 * expected, (model.time, inflow, expected)
         checked += 1
     assert checked >= 10
+
+
+@pytest.mark.slow
+def test_shipped_open_channel_runs_at_its_design_froude_number(tmp_path) -> None:
+    """cases/open_channel.toml (inflow 1.4 m/s, 0.1 m deep: Fr = U / sqrt(g d) = 1.414; rough bed of
+    30 mm spheres, LES) run natively for its 2 s (2.8 flow-throughs). Over the mid reach
+    x in [0.4, 0.7] m, averaged over t in [1.5, 2] s, the Froude number ``q / sqrt(g d^3)`` of the
+    water discharge per width ``q`` and the water depth ``d`` (water volume per bed area, pores of
+    the bed included) is the design's within 5 %, and the flow is supercritical in every
+    cross-section."""
+    from coupler.case import load_case
+    from coupler.results import ResultsReader
+    from coupler.runner import run_case
+    from tests.conftest import CASES
+
+    case = load_case(CASES / "open_channel.toml", overrides=("output.vtk=false",))
+    run_case(case, tmp_path / "oc")
+    with ResultsReader(tmp_path / "oc" / "results.h5") as reader:
+        t = np.asarray(reader.fluid_time)
+        x, _, z = (np.asarray(c) for c in reader.fluid_coordinates)
+        late = t >= 1.5 - 1e-9
+        water = np.asarray(reader.fluid("alpha_water"))[late] * (1.0 - np.asarray(reader.fluid("solid_fraction"))[late])
+        u = np.asarray(reader.fluid("velocity"))[late][..., 0]
+    dz = float(z[1] - z[0])
+    q = (water * u).sum(axis=3).mean(axis=(0, 2)) * dz
+    d = water.sum(axis=3).mean(axis=(0, 2)) * dz
+    froude = q / np.sqrt(9.81 * d**3)
+    design = SPEED / np.sqrt(9.81 * DEPTH)
+    reach = (x >= 0.4) & (x <= 0.7)
+    print(f"open channel: Fr(x) = {np.round(froude[::10], 3).tolist()}, mid reach {froude[reach].mean():.3f}, "
+          f"design {design:.3f}; q / q_in over the reach {np.round(q[reach] / (SPEED * DEPTH), 4).tolist()}")
+    assert abs(froude[reach].mean() / design - 1.0) <= 0.05
+    assert np.all(froude > 1.0)
