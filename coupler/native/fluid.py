@@ -290,7 +290,8 @@ class FluidModel:
             self.nu_t_ccc = self.turbulence.viscosity(grid, up, vp, wp)
         pp = pad_cells(self.p_ccc, grid, self.boundaries, dirichlet_negate=True)
         rhop = pad_cells(self.rho_ccc, grid, self.boundaries)
-        mup = pad_cells(self.mu_eff_ccc, grid, self.boundaries)
+        mup = pad_cells(self.mu_ccc, grid, self.boundaries)
+        nutp = pad_cells(self.nu_t_ccc, grid, self.boundaries)
         if self._mass_flux is not None:
             mxp, myp, mzp = self._mass_flux
             rho_adv = self._rho_advection
@@ -302,20 +303,20 @@ class FluidModel:
         dx, dy, dz = grid.spacing
         fu, fv, fw = grid.zeros_faces()
         fk.momentum_tendency_x(
-            up, vp, wp, mxp, myp, mzp, pp, rhop, rho_adv, mup, dx, dy, dz, self.body_force[0], self.limiter,
+            up, vp, wp, mxp, myp, mzp, pp, rhop, rho_adv, mup, nutp, dx, dy, dz, self.body_force[0], self.limiter,
             mass_form, fu,
         )
         t = (1, 0, 2)
         fk.momentum_tendency_x(
             vp.transpose(t), up.transpose(t), wp.transpose(t), myp.transpose(t), mxp.transpose(t),
             mzp.transpose(t), pp.transpose(t), rhop.transpose(t), rho_adv.transpose(t), mup.transpose(t),
-            dy, dx, dz, self.body_force[1], self.limiter, mass_form, fv.transpose(t),
+            nutp.transpose(t), dy, dx, dz, self.body_force[1], self.limiter, mass_form, fv.transpose(t),
         )
         t = (2, 0, 1)
         fk.momentum_tendency_x(
             wp.transpose(t), up.transpose(t), vp.transpose(t), mzp.transpose(t), mxp.transpose(t),
             myp.transpose(t), pp.transpose(t), rhop.transpose(t), rho_adv.transpose(t), mup.transpose(t),
-            dz, dx, dy, self.body_force[2], self.limiter, mass_form, fw.transpose(t),
+            nutp.transpose(t), dz, dx, dy, self.body_force[2], self.limiter, mass_form, fw.transpose(t),
         )
         if self.surface_tension > 0.0 and self.vof is not None:
             forces = self.vof.surface_tension_force(self.alpha_ccc, self.surface_tension)

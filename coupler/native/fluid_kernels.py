@@ -65,7 +65,7 @@ def _upwinded(q_m2, q_m1, q_p1, q_p2, velocity, limiter):
 
 @njit(cache=True, parallel=True)
 def momentum_tendency_x(
-    up, vp, wp, mxp, myp, mzp, pp, rhop, rho_adv_p, mup, dx, dy, dz, body_x, limiter, mass_form, out
+    up, vp, wp, mxp, myp, mzp, pp, rhop, rho_adv_p, mup, nutp, dx, dy, dz, body_x, limiter, mass_form, out
 ):
     """Explicit right side of the x-momentum equation (Eq. (A.3.30)) at every x-face.
 
@@ -79,7 +79,8 @@ def momentum_tendency_x(
     rhop : padded cell mixture density (kg/m3)
     rho_adv_p : padded cell density (kg/m3) whose face mean divides the mass-form advection
         (the fluid density after the water-fraction step; unused unless ``mass_form``)
-    mup : padded cell dynamic viscosity mu + rho nu_t (Pa s)
+    mup : padded cell dynamic (molecular, mixture) viscosity mu (Pa s)
+    nutp : padded cell sub-grid kinematic viscosity nu_t (m2/s)
     dx, dy, dz : float
         Cell sizes (m).
     body_x : float
@@ -105,7 +106,12 @@ def momentum_tendency_x(
     accelerated by water momentum carried with the wrong mass.
     Viscous stresses use cell-centred ``mu`` for the normal stress and the mean of the four
     surrounding cells on the edges. The face density is ``(rho_{i-1} + rho_i) / 2``, the one of
-    the pressure equation (A.4.3).
+    the pressure equation (A.4.3). The sub-grid stress of the face's momentum cell is
+    ``2 rho_face nu_t S`` with the same cell and edge means of ``nu_t``: its acceleration is
+    ``div(2 nu_t S)``. Weighting ``nu_t`` with each cell's own density instead (``mu + rho nu_t``
+    per cell) let an air face next to the water diffuse with the water's ``rho_w nu_t`` over
+    the air's density, up to ``rho_w / (4 rho_a) = 200`` times its own ``nu_t``: an explicit
+    diffusion number far above one, which blew up the open channel at C_s = 0.14 in two steps.
     """
     nfx, ny, nz = out.shape
     for i in prange(nfx):
@@ -135,18 +141,25 @@ def momentum_tendency_x(
                     mass_change = (me - mw) / dx + (mn - ms) / dy + (mt - mb) / dz
                     rho_adv = 0.5 * (rho_adv_p[I - 1, J, K] + rho_adv_p[I, J, K])
                     advection = (advection - u0 * mass_change) / rho_adv
-                # viscous stresses
-                txx_e = 2.0 * mup[I, J, K] * (up[I + 1, J, K] - u0) / dx
-                txx_w = 2.0 * mup[I - 1, J, K] * (u0 - up[I - 1, J, K]) / dx
+                # viscous stresses: molecular mu plus rho_face nu_t
+                rho_face = 0.5 * (rhop[I - 1, J, K] + rhop[I, J, K])
+                q = 0.25 * rho_face
+                m_e = mup[I, J, K] + rho_face * nutp[I, J, K]
+                m_w = mup[I - 1, J, K] + rho_face * nutp[I - 1, J, K]
+                txx_e = 2.0 * m_e * (up[I + 1, J, K] - u0) / dx
+                txx_w = 2.0 * m_w * (u0 - up[I - 1, J, K]) / dx
                 mu_n = 0.25 * (mup[I - 1, J, K] + mup[I, J, K] + mup[I - 1, J + 1, K] + mup[I, J + 1, K])
+                mu_n += q * (nutp[I - 1, J, K] + nutp[I, J, K] + nutp[I - 1, J + 1, K] + nutp[I, J + 1, K])
                 mu_s = 0.25 * (mup[I - 1, J - 1, K] + mup[I, J - 1, K] + mup[I - 1, J, K] + mup[I, J, K])
+                mu_s += q * (nutp[I - 1, J - 1, K] + nutp[I, J - 1, K] + nutp[I - 1, J, K] + nutp[I, J, K])
                 txy_n = mu_n * ((up[I, J + 1, K] - u0) / dy + (vp[I, J + 1, K] - vp[I - 1, J + 1, K]) / dx)
                 txy_s = mu_s * ((u0 - up[I, J - 1, K]) / dy + (vp[I, J, K] - vp[I - 1, J, K]) / dx)
                 mu_t = 0.25 * (mup[I - 1, J, K] + mup[I, J, K] + mup[I - 1, J, K + 1] + mup[I, J, K + 1])
+                mu_t += q * (nutp[I - 1, J, K] + nutp[I, J, K] + nutp[I - 1, J, K + 1] + nutp[I, J, K + 1])
                 mu_b = 0.25 * (mup[I - 1, J, K - 1] + mup[I, J, K - 1] + mup[I - 1, J, K] + mup[I, J, K])
+                mu_b += q * (nutp[I - 1, J, K - 1] + nutp[I, J, K - 1] + nutp[I - 1, J, K] + nutp[I, J, K])
                 txz_t = mu_t * ((up[I, J, K + 1] - u0) / dz + (wp[I, J, K + 1] - wp[I - 1, J, K + 1]) / dx)
                 txz_b = mu_b * ((u0 - up[I, J, K - 1]) / dz + (wp[I, J, K] - wp[I - 1, J, K]) / dx)
-                rho_face = 0.5 * (rhop[I - 1, J, K] + rhop[I, J, K])
                 viscous = ((txx_e - txx_w) / dx + (txy_n - txy_s) / dy + (txz_t - txz_b) / dz) / rho_face
                 pressure = (pp[I, J, K] - pp[I - 1, J, K]) / (dx * rho_face)
                 out[i, j, k] = -advection + viscous + body_x - pressure

@@ -34,7 +34,7 @@ def _upwinded_reference(q_m2, q_m1, q_p1, q_p2, velocity, limiter):
 
 
 def momentum_tendency_x_reference(
-    up, vp, wp, mxp, myp, mzp, pp, rhop, rho_adv_p, mup, dx, dy, dz, body_x, limiter, mass_form
+    up, vp, wp, mxp, myp, mzp, pp, rhop, rho_adv_p, mup, nutp, dx, dy, dz, body_x, limiter, mass_form
 ):
     """Vectorised numpy reference of :func:`momentum_tendency_x` (returns ``out``)."""
     nfx = up.shape[0] - 4
@@ -73,7 +73,8 @@ def momentum_tendency_x_reference(
         mass_change = (me - mw) / dx + (mn - ms) / dy + (mt - mb) / dz
         rho_adv = 0.5 * (C(rho_adv_p, -1, 0, 0) + C(rho_adv_p, 0, 0, 0))
         advection = (advection - U(0, 0, 0) * mass_change) / rho_adv
-    mu = lambda di, dj, dk: C(mup, di, dj, dk)  # noqa: E731
+    rho_face = 0.5 * (C(rhop, -1, 0, 0) + C(rhop, 0, 0, 0))
+    mu = lambda di, dj, dk: C(mup, di, dj, dk) + rho_face * C(nutp, di, dj, dk)  # noqa: E731
     txx_e = 2 * mu(0, 0, 0) * (U(1, 0, 0) - U(0, 0, 0)) / dx
     txx_w = 2 * mu(-1, 0, 0) * (U(0, 0, 0) - U(-1, 0, 0)) / dx
     mu_n = 0.25 * (mu(-1, 0, 0) + mu(0, 0, 0) + mu(-1, 1, 0) + mu(0, 1, 0))

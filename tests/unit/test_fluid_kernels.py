@@ -33,8 +33,9 @@ def test_momentum_tendency_matches_numpy_reference(limiter: int, mass_form: int)
     rhop = 1.0 + rng.random(tuple(s + 4 for s in SHAPE)) * 1000.0
     rho_adv = 1.0 + rng.random(tuple(s + 4 for s in SHAPE)) * 1000.0
     mup = 1e-3 * (1.0 + rng.random(tuple(s + 4 for s in SHAPE)))
+    nutp = 1e-4 * rng.random(tuple(s + 4 for s in SHAPE))
     out = np.empty((nx + 1, ny, nz))
-    args = (up, vp, wp, *fluxes, pp, rhop, rho_adv, mup, 0.01, 0.02, 0.015, -9.81, limiter, mass_form)
+    args = (up, vp, wp, *fluxes, pp, rhop, rho_adv, mup, nutp, 0.01, 0.02, 0.015, -9.81, limiter, mass_form)
     fk.momentum_tendency_x(*args, out)
     slow = ref.momentum_tendency_x_reference(*args)
     assert np.max(np.abs(out - slow)) <= 1e-12 * np.max(np.abs(slow))
@@ -48,7 +49,7 @@ def test_momentum_tendency_on_permuted_views_matches_reference() -> None:
     vp = _padded(rng, (nx, ny + 1, nz))
     wp = _padded(rng, (nx, ny, nz + 1))
     fluxes = [_padded(rng, s) for s in ((nx + 1, ny, nz), (nx, ny + 1, nz), (nx, ny, nz + 1))]
-    cells = [rng.random(tuple(s + 4 for s in SHAPE)) + 1.0 for _ in range(4)]
+    cells = [rng.random(tuple(s + 4 for s in SHAPE)) + 1.0 for _ in range(5)]
     t = (2, 0, 1)
     out = np.empty((nx, ny, nz + 1))
     order = (fluxes[2], fluxes[0], fluxes[1])

@@ -68,9 +68,10 @@ def test_smagorinsky_filter_width_of_a_slab_is_the_area_root() -> None:
     assert np.max(np.abs(nu_t - expected)) <= 1e-12 * expected
 
 
-def _tendency(up, vp, wp, pp, rhop, mup, limiter=fk.LIMITER_CENTRAL, body=0.0):
+def _tendency(up, vp, wp, pp, rhop, mup, limiter=fk.LIMITER_CENTRAL, body=0.0, nutp=None):
     out = np.empty((SHAPE[0] + 1, SHAPE[1], SHAPE[2]))
-    fk.momentum_tendency_x(up, vp, wp, up, vp, wp, pp, rhop, rhop, mup, *SPACING, body, limiter, 0, out)
+    nutp = np.zeros_like(mup) if nutp is None else nutp
+    fk.momentum_tendency_x(up, vp, wp, up, vp, wp, pp, rhop, rhop, mup, nutp, *SPACING, body, limiter, 0, out)
     return out
 
 
@@ -113,3 +114,15 @@ def test_advection_of_a_linear_stretch(limiter: int) -> None:
     out = _tendency(c * x, _zero_faces(1), _zero_faces(2), _cells(0.0), _cells(1000.0), _cells(0.0), limiter)
     expected = -2.0 * c * c * x[2:-2, 2:-2, 2:-2]
     assert np.max(np.abs(out - expected)) <= 1e-12 * np.max(np.abs(expected))
+
+
+def test_subgrid_acceleration_of_a_quadratic_shear_is_kinematic() -> None:
+    """``u = c z^2`` with a uniform ``nu_t`` and no molecular viscosity across scattered densities:
+    the sub-grid acceleration is ``2 c nu_t`` on every face, air or water (``div(2 nu_t S)``),
+    whatever the density of the neighbouring cells."""
+    rng = np.random.default_rng(9)
+    rho = rng.choice(np.array([998.2, 1.204]), size=tuple(s + 4 for s in SHAPE))
+    nu_t, c = 2.0e-4, 40.0  # m2/s, 1/(m s)
+    z = _positions(SHAPE, 0)[2]
+    out = _tendency(c * z * z, _zero_faces(1), _zero_faces(2), _cells(0.0), rho, _cells(0.0), nutp=_cells(nu_t))
+    assert np.max(np.abs(out - 2.0 * c * nu_t)) <= 1e-10 * 2.0 * c * nu_t
