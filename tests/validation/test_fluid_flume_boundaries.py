@@ -110,3 +110,22 @@ def test_shipped_open_channel_runs_at_its_design_froude_number(tmp_path) -> None
           f"design {design:.3f}; q / q_in over the reach {np.round(q[reach] / (SPEED * DEPTH), 4).tolist()}")
     assert abs(froude[reach].mean() / design - 1.0) <= 0.05
     assert np.all(froude > 1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("constant", [0.1, 0.2])
+def test_shipped_open_channel_is_stable_over_the_validated_smagorinsky_range(tmp_path, constant: float) -> None:
+    """cases/open_channel.toml for 0.25 s (0.35 flow-throughs, ~70 steps) at the default C_s = 0.1 and at
+    C_s = 0.2: no blow-up, and the fastest face stays below 3 U = 4.2 m/s (a stability bound, not a
+    tolerance: the 2 s run at C_s = 0.1 peaks at 2.7 m/s, the blow-ups reached 64-95 m/s; before the
+    sub-grid stress was made kinematic per face, C_s = 0.14 and 0.2 blew up at steps 2 and 1 with
+    |u| = 64 and 95 m/s at the water surface)."""
+    from coupler.case import load_case
+    from coupler.runner import run_case
+    from tests.conftest import CASES
+
+    case = load_case(CASES / "open_channel.toml", overrides=(
+        f"turbulence.smagorinsky_constant={constant}", "time.end=0.25", "output.interval=0.25", "output.vtk=false"))
+    summary = run_case(case, tmp_path / "oc")
+    print(f"open channel, C_s = {constant}: {summary['steps']} steps, max speed {summary['max_speed']:.3f} m/s")
+    assert summary["max_speed"] <= 3.0 * SPEED
