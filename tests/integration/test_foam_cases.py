@@ -204,6 +204,7 @@ def test_dam_break_front_against_martin_moyce_and_native(tmp_path: Path) -> None
     times = MARTIN_MOYCE_T[(FIT_WINDOW[0] <= MARTIN_MOYCE_T) & (FIT_WINDOW[1] >= MARTIN_MOYCE_T)]
     z_foam = np.interp(times - foam.shift, t * scale, np.array([front_position(r, faces) for r in bottom]) / a)
     z_native = np.interp(times - native.shift, native_run["T"], native_run["Z"])
+    print(f"interFoam against native, both shifted: largest difference {np.max(np.abs(z_foam / z_native - 1.0)):.4f}")
     assert np.max(np.abs(z_foam / z_native - 1.0)) <= 0.05, (z_foam, z_native)
 
 
