@@ -42,6 +42,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.case import FACES, Case
+from coupler.contact_law import ContactLaw, dem_step, impact_speed
 from coupler.errors import CaseError, CouplerError
 from coupler.grains import Grain
 from coupler.placement import InitialBodies, fixed_bed_spheres, initial_bodies
@@ -139,47 +140,30 @@ def effective_masses(masses: npt.ArrayLike) -> FloatArray:
     return out
 
 
-def contact_time(case: Case, templates: list[Grain]) -> float:
-    """Shortest contact duration t_c (s) among the scene's pairs.
+def contact_time(case: Case, templates: list[Grain], velocity: npt.ArrayLike | None = None) -> float:
+    """Shortest contact duration t_c (s) among the scene's pairs, by the rule of both engines.
 
     Notes
     -----
-    Hooke: t_c = pi / sqrt(k_n / m - (c / 2m)^2) with c = 2 zeta sqrt(k_n m), i.e.
-    pi sqrt(m / k_n) / sqrt(1 - zeta^2), at the smallest effective mass (two of the
-    lightest grains). Hertz: t_c = 2.87 (m^2 / (R E*^2 v))^(1/5) (Johnson 1985) at
-    the smallest mass and radius, with an impact speed v = max(0.1 m/s, initial speeds,
-    sqrt(2 g L)) over the longest box side L (the native DEM's rule, so both paths pick
-    the same step).
+    :meth:`coupler.contact_law.ContactLaw.shortest_contact_duration` at the lightest
+    template mass and smallest sphere, with :func:`coupler.contact_law.impact_speed` of the
+    initial body velocities ``velocity`` (m/s, (N, 3); default: those of the case), so that
+    the native DEM and this writer pick the same step and refuse the same ``time.dem_dt``.
     """
-    masses = np.array([g.mass for g in templates])
-    m_eff = float(masses.min()) / 2.0
-    contact = case.contact
-    if contact.model == "hooke":
-        zeta = contact.damping_ratio
-        return math.pi * math.sqrt(m_eff / contact.normal_stiffness) / math.sqrt(1.0 - zeta**2)
-    radius = min(float(g.radii.min()) for g in templates) / 2.0
-    e_star = contact.youngs_modulus / (2.0 * (1.0 - contact.poisson_ratio**2))
-    g_norm = float(np.linalg.norm(case.domain.gravity))
-    speed = max(0.1, math.sqrt(2.0 * g_norm * max(case.domain.size)))
-    if case.grains is not None:
-        speed = max(speed, float(np.linalg.norm(case.grains.initial_velocity)))
-        for body in case.grains.bodies:
-            speed = max(speed, float(np.linalg.norm(body.velocity)))
-    return 2.87 * (m_eff**2 / (radius * e_star**2 * speed)) ** 0.2
+    if velocity is None:
+        velocity = initial_bodies(case).velocity if case.grains is not None else np.zeros((0, 3))
+    law = ContactLaw.from_case(case.contact)
+    speed = impact_speed(velocity, case.domain.gravity, case.domain.size)
+    return law.shortest_contact_duration([g.mass for g in templates],
+                                         np.concatenate([np.asarray(g.radii, dtype=np.float64) for g in templates]),
+                                         speed)
 
 
-def dem_time_step(case: Case, templates: list[Grain]) -> float:
-    """DEM step (s): ``time.dem_dt`` or ``time.dem_dt_fraction`` of :func:`contact_time`."""
-    if case.time.dem_dt is not None:
-        t_c = contact_time(case, templates)
-        limit = 0.2 * t_c
-        if case.time.dem_dt > limit:
-            raise CaseError(
-                f"{case.source_path}: time.dem_dt: {case.time.dem_dt:g} s exceeds t_c/5 = {limit:.3g} s "
-                f"(contact duration {t_c:.3g} s): the contact would not be resolved"
-            )
-        return case.time.dem_dt
-    return case.time.dem_dt_fraction * contact_time(case, templates)
+def dem_time_step(case: Case, templates: list[Grain], velocity: npt.ArrayLike | None = None) -> float:
+    """DEM step (s): ``time.dem_dt`` (refused above t_c/20 with both numbers) or ``time.dem_dt_fraction``
+    of :func:`contact_time`, by :func:`coupler.contact_law.dem_step` (the native DEM's rule)."""
+    return dem_step(contact_time(case, templates, velocity), case.time.dem_dt, case.time.dem_dt_fraction,
+                    case.source_path)
 
 
 def _materials(case: Case, templates: list[Grain]) -> tuple[str, str, str, str]:
@@ -203,7 +187,7 @@ def _materials(case: Case, templates: list[Grain]) -> tuple[str, str, str, str]:
         lines.append(matrix("coefficientRollingFriction", np.full((n_types, n_types), contact.rolling_friction)))
         rolling = " rolling_friction cdt"
     if contact.model == "hooke":
-        zeta = contact.damping_ratio
+        zeta = ContactLaw.from_case(contact).zeta
         kn, kt = contact.normal_stiffness, contact.kt
         lines.append(matrix("kn", np.full((n_types, n_types), kn)))
         lines.append(matrix("kt", np.full((n_types, n_types), kt)))
@@ -373,7 +357,7 @@ def write_input(
     templates = bodies.templates
     n_classes = len(templates)
     wall_type = n_classes + 1
-    limit = dem_time_step(case, templates)
+    limit = dem_time_step(case, templates, bodies.velocity)
     if dt is None:
         dt = limit
     elif dt > limit * (1.0 + 1e-12):

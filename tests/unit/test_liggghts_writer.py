@@ -163,7 +163,7 @@ def test_refusals(tmp_path):
     with pytest.raises(CaseError, match="grains: the LIGGGHTS path needs"):
         write_input(no_grains, tmp_path)
     coarse = loads_case(CASE, overrides=["time.dem_dt=0.01"])
-    with pytest.raises(CaseError, match=r"time.dem_dt: 0.01 s exceeds t_c/5"):
+    with pytest.raises(CaseError, match=r"time.dem_dt: 0.01 s exceeds the stable DEM step t_c/20"):
         write_input(coarse, tmp_path)
     with pytest.raises(CouplerError, match="mass_properties"):
         write_input(loads_case(CASE), tmp_path, mass_properties="guess")

@@ -20,11 +20,11 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from coupler.contact_law import DT_FRACTION_MAX, ContactLaw, check_dem_step, dem_step, impact_speed
 from coupler.errors import CaseError, CouplerError
 from coupler.native.threads import SERIAL_DEM_SPHERES
 
 from . import step_kernels
-from .contact import ContactLaw
 from .walls import Walls, walls_from_case
 
 __all__ = ["Clump", "DemModel", "SORTS", "DT_FRACTION_MAX", "ThreadChooser"]
@@ -33,9 +33,6 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Neighbour-list sorts; the default (counting) was the faster one here (see benchmarks/dem_throughput.py).
 SORTS = ("counting", "bitonic")
-
-#: Largest DEM step as a fraction of the contact duration (the t_c/20 rule).
-DT_FRACTION_MAX = 0.05
 
 #: Thread counts stay chosen for this many ``step`` calls before the other count is timed again.
 RETRY_CALLS = 64
@@ -280,7 +277,8 @@ class DemModel:
         Raises
         ------
         CaseError
-            Overlapping or misplaced grains, non-positive stiffness, periodic box too short.
+            Overlapping or misplaced grains, non-positive stiffness, periodic box too short, a
+            ``time.dem_dt`` above t_c/20 (:func:`coupler.contact_law.dem_step`, the rule of both engines).
         """
         from coupler.placement import fixed_bed_spheres, initial_bodies
 
@@ -290,11 +288,21 @@ class DemModel:
         bodies = initial_bodies(case)
         clumps = [Clump.from_grain(g) for g in bodies.templates]
         fixed_c, fixed_r = fixed_bed_spheres(case)
-        return cls(clumps, bodies.class_index, bodies.position, bodies.quaternion, bodies.velocity, bodies.omega,
-                   ContactLaw.from_case(case.contact, rolling_friction), walls=walls_from_case(case),
-                   gravity=case.domain.gravity,
-                   domain_lower=case.domain.lower, domain_upper=case.domain.upper,
-                   fixed_centres=fixed_c, fixed_radii=fixed_r, source=src, **options)
+        model = cls(clumps, bodies.class_index, bodies.position, bodies.quaternion, bodies.velocity, bodies.omega,
+                    ContactLaw.from_case(case.contact, rolling_friction), walls=walls_from_case(case),
+                    gravity=case.domain.gravity,
+                    domain_lower=case.domain.lower, domain_upper=case.domain.upper,
+                    fixed_centres=fixed_c, fixed_radii=fixed_r, source=src, **options)
+        model.case_time_step(case)
+        return model
+
+    def case_time_step(self, case: Any) -> float:
+        """The DEM step (s) of ``case`` before any alignment with an output interval or fluid step.
+
+        ``time.dem_dt`` (refused above t_c/20 with both numbers) or ``time.dem_dt_fraction`` t_c,
+        by :func:`coupler.contact_law.dem_step`, with t_c from :meth:`contact_duration`.
+        """
+        return dem_step(self.contact_duration(), case.time.dem_dt, case.time.dem_dt_fraction, case.source_path)
 
     # ------------------------------------------------------------------ internals
     @contextlib.contextmanager
@@ -381,29 +389,21 @@ class DemModel:
     def contact_duration(self, speed: float | None = None) -> float:
         """Shortest contact duration t_c (s): two of the lightest bodies (m_eff = m_min / 2).
 
-        For Hertz the impact speed (m/s) is ``speed`` or the largest of the current body
-        speeds, the free-fall speed over the domain height and 0.1 m/s.
+        For Hertz the impact speed (m/s) is ``speed`` or :func:`coupler.contact_law.impact_speed`
+        of the current body speeds (the largest of them, the free-fall speed over the longest
+        side of the domain and 0.1 m/s).
         """
-        m_min = float(self._mass.min()) if len(self._mass) else 1.0
-        r_min = float(self._all_radius[:self.n_spheres].min()) if self.n_spheres else 1.0
         if speed is None:
-            v = float(np.linalg.norm(self._velocity, axis=1).max()) if len(self._mass) else 0.0
-            fall = math.sqrt(2.0 * float(np.linalg.norm(self.gravity)) * float(self.box_length.max()))
-            speed = max(v, fall, 0.1)
-        return self.law.contact_duration(0.5 * m_min, 0.5 * r_min, speed)
+            speed = impact_speed(self._velocity, self.gravity, self.box_length)
+        return self.law.shortest_contact_duration(self._mass, self._all_radius[:self.n_spheres], speed)
 
     def stable_dt(self) -> float:
-        """Largest accepted DEM step (s): t_c / 20."""
+        """Largest accepted DEM step (s): t_c / 20 (:data:`coupler.contact_law.DT_FRACTION_MAX`)."""
         return DT_FRACTION_MAX * self.contact_duration()
 
     def check_dt(self, dt: float, key: str = "time.dem_dt") -> None:
-        """Refuse a step above t_c/20, naming both numbers."""
-        limit = self.stable_dt()
-        if not dt > 0.0:
-            raise CaseError(f"{self.source}: {key}: must be > 0 (got {dt})")
-        if dt > limit * (1.0 + 1e-9):
-            raise CaseError(f"{self.source}: {key}: {dt:.4g} s exceeds the stable DEM step t_c/20 = {limit:.4g} s "
-                            f"(t_c = {limit / DT_FRACTION_MAX:.4g} s)")
+        """Refuse a step above t_c/20, naming both numbers (:func:`coupler.contact_law.check_dem_step`)."""
+        check_dem_step(dt, self.contact_duration(), self.source, key)
 
     # ------------------------------------------------------------------ stepping
     def set_external(self, force: npt.ArrayLike, torque: npt.ArrayLike) -> None:

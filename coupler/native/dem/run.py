@@ -17,10 +17,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from coupler.errors import CaseError
 from coupler.results import BodiesMeta, PvdSeries, ResultsWriter, write_spheres_vtp
 
-from .model import DT_FRACTION_MAX, DemModel
+from .model import DemModel
 
 __all__ = ["run_dem", "dem_time_step"]
 
@@ -28,15 +27,8 @@ log = logging.getLogger(__name__)
 
 
 def dem_time_step(case: Any, model: DemModel) -> float:
-    """The DEM step (s) of a case before aligning it with the output interval."""
-    t_c = model.contact_duration()
-    limit = DT_FRACTION_MAX * t_c
-    if case.time.dem_dt is not None:
-        if case.time.dem_dt > limit * (1.0 + 1e-9):
-            raise CaseError(f"{case.source_path}: time.dem_dt: {case.time.dem_dt:.4g} s exceeds the stable DEM step "
-                            f"t_c/20 = {limit:.4g} s (t_c = {t_c:.4g} s)")
-        return float(case.time.dem_dt)
-    return float(case.time.dem_dt_fraction) * t_c
+    """The DEM step (s) of a case before aligning it with the output interval (:meth:`DemModel.case_time_step`)."""
+    return model.case_time_step(case)
 
 
 def _write_vtk(model: DemModel, vtk_dir: Path, frame: int, t: float, pvd: PvdSeries) -> None:
