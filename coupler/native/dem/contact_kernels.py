@@ -206,8 +206,12 @@ def _half_impulse(d0, d1, slope, h, big_k, p, big_c, q):  # pragma: no cover - n
         return 0.0
     dashpot = big_c * (p1 ** (q + 1.0) - p0 ** (q + 1.0)) / (q + 1.0)
     if p0 > 0.0 and p1 > 0.0:
-        # in contact all along: the midpoint (exact for Hooke), no division by a small slope
-        return h * big_k * (0.5 * (p0 + p1)) ** p + dashpot
+        # in contact all along: slope = (p1 - p0) / h, written so that a small slope does not divide
+        if p == 1.0:
+            return h * big_k * 0.5 * (p0 + p1) + dashpot
+        if abs(p1 - p0) <= 1e-6 * p0:
+            return h * big_k * (0.5 * (p0 + p1)) ** p + dashpot  # midpoint, error (1e-6)^2
+        return h * big_k * (p1 ** (p + 1.0) - p0 ** (p + 1.0)) / ((p + 1.0) * (p1 - p0)) + dashpot
     # the overlap changes sign within the half step, so |slope| h >= max(p0, p1): no blow-up
     return big_k * (p1 ** (p + 1.0) - p0 ** (p + 1.0)) / ((p + 1.0) * slope) + dashpot
 
