@@ -255,8 +255,9 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
 
     In contact over the whole interval this is the midpoint rule with the implicit dashpot
     speed ``(u_h + u_b) / 2``: ``F = (K delta^p + C delta^q u_h) / (1 + C delta^q dt / (2 m*))``.
-    When the overlap changes sign inside the interval (onset or separation) the integral
-    is taken exactly on the linear pieces (the terms are derivatives of powers of delta),
+    When the overlap changes sign inside the interval (onset or separation), and for Hertz
+    also where it changes by more than half its value over a half step (``delta^(1/4)`` of
+    its dashpot is then far from linear), the integral is taken exactly on the linear pieces (the terms are derivatives of powers of delta),
     and F, which appears in ``u_b``, by a few fixed-point sweeps (a contraction: each
     changes F by about ``(C dt / 2 m*)`` times the last change).
 
@@ -294,12 +295,16 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
         if dt <= 0.0:
             return kd + cd * un
         f = (kd + cd * u_h) / (1.0 + cd * h / m_eff)
-        if delta_a >= 0.0 and delta + h * (u_h - dt * f / m_eff) >= 0.0:
+        delta_b = delta + h * (u_h - dt * f / m_eff)
+        # Hertz: delta^(1/4) is far from linear where the overlap is small against its change
+        floor = 0.0 if model == 0 else 0.5 * delta
+        if delta_a >= floor and delta_b >= floor:
             return f
     elif dt <= 0.0:
         return 0.0
+    else:
+        f = 0.0
     first = _half_impulse(delta_a, delta, u_h, h, big_k, p, big_c, q)
-    f = first / dt
     for _ in range(8):
         u_b = u_h - dt * f / m_eff
         f = (first + _half_impulse(delta, delta + h * u_b, u_b, h, big_k, p, big_c, q)) / dt
