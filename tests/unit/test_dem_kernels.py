@@ -64,8 +64,8 @@ def reference_normal_force(model, delta, un, f_prev, dt, m_eff, r_eff, kn, e, yo
     The force at t acts over [t - dt/2, t + dt/2]; the overlap is linear with slope
     u_h = un + dt/2 f_prev / m* before t and u_b = u_h - dt F / m* after. Inside a contact
     over the whole interval (for Hertz: above delta/2 at both ends): the midpoint rule
-    F = K delta^p + C delta^q (u_h + u_b) / 2, solved for F. Otherwise F dt = the integral of the law over the part with delta > 0,
-    by adaptive quadrature (scipy.integrate.quad) and a root find for F (brentq).
+    F = K delta^p + C delta^q (u_h + u_b) / 2, solved for F. Otherwise F dt = the integral of
+    the law over the part with delta > 0, by adaptive quadrature (scipy.integrate.quad) and a root find for F (brentq).
     """
     from scipy.integrate import quad
     from scipy.optimize import brentq

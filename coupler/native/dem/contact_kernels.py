@@ -257,8 +257,9 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
     speed ``(u_h + u_b) / 2``: ``F = (K delta^p + C delta^q u_h) / (1 + C delta^q dt / (2 m*))``.
     When the overlap changes sign inside the interval (onset or separation), and for Hertz
     also where it changes by more than half its value over a half step (``delta^(1/4)`` of
-    its dashpot is then far from linear), the integral is taken exactly on the linear pieces (the terms are derivatives of powers of delta),
-    and F, which appears in ``u_b``, by a few fixed-point sweeps (a contraction: each
+    its dashpot is then far from linear), the integral is taken exactly on the linear pieces
+    (the terms are derivatives of powers of delta), and F, which appears in ``u_b``, by a
+    few fixed-point sweeps (a contraction: each
     changes F by about ``(C dt / 2 m*)`` times the last change).
 
     Why: sampled at t only, the Hooke dashpot switches on and off with a jump of
