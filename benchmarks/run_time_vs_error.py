@@ -10,8 +10,9 @@
    the wall factor of Di Felice (1996) (tests/validation/test_coupled_settling_re.py).
 3. Stability map of a small closed-box scene (grains falling onto the floor through water):
    time step (CFL 0.1-1.0) x density ratio (1.2-5), then contact stiffness. Each run is
-   ``bounded`` (finished, speeds below the free-fall bound), ``refused`` (with the number that
-   exceeded the limit) or ``failed`` (blow-up, NaN, or speeds beyond the bound). Refused runs are
+   ``bounded`` (finished, the largest grain speed during the run below the free-fall bound, so a
+   transient blow-up that dies down counts), ``refused`` (with the number that exceeded the
+   limit) or ``failed`` (blow-up, NaN, or speeds beyond the bound at any step). Refused runs are
    also run past the refusal (``--no-probe`` skips that) to show what the refusal prevents.
 
 Last line: ``RESULT unstable_unrefused_runs=<count>`` (goal 0), when the map ran.
@@ -123,9 +124,16 @@ def stability_run(cfl: float, ratio: float, kn: float, end: float, probe: bool) 
     """Run the closed-box scene; returns (verdict, detail)."""
     case = loads_case(BOX.format(rho_s=ratio * 998.2, kn=kn, end=end, cfl=cfl))
     bound = 2.0 * math.sqrt(2.0 * G * 0.12)  # twice the free-fall speed over the box height
+    largest = [0.0]  # the largest grain speed during the run (m/s): a transient blow-up counts
+
+    def track(model: CoupledModel) -> None:
+        velocity = np.asarray(model.bodies.velocity)
+        speed = float(np.linalg.norm(velocity, axis=1).max()) if len(velocity) else 0.0
+        largest[0] = max(largest[0], speed) if math.isfinite(speed) else math.inf
+
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            summary = run_coupled(case, Path(tmp) / "run", progress=False)
+            summary = run_coupled(case, Path(tmp) / "run", progress=False, callback=track)
         except CaseError as exc:
             detail = str(exc).split(": ", 2)[-1]
             if probe:
@@ -134,9 +142,11 @@ def stability_run(cfl: float, ratio: float, kn: float, end: float, probe: bool) 
             return "refused", detail
         except CouplerError as exc:
             return "failed", str(exc)[:80]
-    if not summary["max_speed"] <= bound:
-        return "failed", f"grain speed {summary['max_speed']:.3g} m/s > {bound:.3g} m/s"
-    return "bounded", f"final grain speed {summary['max_speed']:.3g} m/s, {summary['steps']} steps"
+    if not largest[0] <= bound:
+        return "failed", (f"largest grain speed {largest[0]:.3g} m/s > {bound:.3g} m/s "
+                          f"(final {summary['max_speed']:.3g} m/s)")
+    return "bounded", (f"largest grain speed {largest[0]:.3g} m/s (final {summary['max_speed']:.3g}), "
+                       f"{summary['steps']} steps")
 
 
 def _probe(case, bound: float) -> str:
@@ -148,7 +158,7 @@ def _probe(case, bound: float) -> str:
         model = CoupledModel(case, fluid, DemModel.from_case(case))
         while model.time < case.time.end:
             model.step(min(fluid.stable_dt(), case.time.end - model.time + 1e-12))
-            speed = float(np.abs(np.asarray(model.bodies.velocity)).max())
+            speed = float(np.linalg.norm(np.asarray(model.bodies.velocity), axis=1).max())
             if not speed <= bound:
                 return f"unstable, grain speed {speed:.3g} m/s at t = {model.time:.3g} s"
         return "bounded"
