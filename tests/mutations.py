@@ -82,10 +82,10 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         name="normal-force-sampled",
         path="coupler/native/dem/contact_kernels.py",
-        old="        floor = 0.0 if model == 0 else 0.5 * delta",
-        new="        return kd + cd * un",
+        old="        f = (kd + cd * u_h) / (1.0 + cd * h / m_eff)",
+        new="        f = kd + cd * un",
         tests=("tests/validation/test_dem_collision.py", "tests/unit/test_dem_kernels.py"),
-        why="the normal force sampled at t with the explicit predicted speed (the law before issue 14 item 5)",
+        why="inside a contact, the law sampled with the explicit predicted speed (before issue 14 item 5)",
     ),
     Mutation(
         name="rolling-torque-half",
