@@ -259,14 +259,16 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
     also where it changes by more than half its value over a half step (``delta^(1/4)`` of
     its dashpot is then far from linear), the integral is taken exactly on the linear pieces
     (the terms are derivatives of powers of delta), and F, which appears in ``u_b``, by a
-    few fixed-point sweeps (a contraction: each
-    changes F by about ``(C dt / 2 m*)`` times the last change).
+    few fixed-point sweeps (a contraction: each changes F by about ``C dt / 2 m*`` times the
+    last change).
 
     Why: sampled at t only, the Hooke dashpot switches on and off with a jump of
     ``c_n u_n``, and the impulse of the steps of onset and separation is wrong by up to
     ``c_n u_n dt / 2``, depending on where in the step the onset falls; the explicit
     predicted dashpot speed adds a bias of second order that is large for strong damping.
-    At t_c/20 e = 0.1 came out 20 % to 1 % low and e = 0.5 8 % to 1 % low. This treatment
+    At t_c/20 e = 0.1 came out between -20 % and +1 % and e = 0.5 between -8 % and -1 %
+    over eight onset phases; now within 0.2 % (Hooke) and 0.4 % (Hertz) for e in [0.1, 0.9]
+    (tests/validation/test_dem_collision.py). This treatment
     needs no per-pair state beyond the last normal force (carried across list rebuilds with
     the shear history), treats onset and separation alike, serves Hooke and Hertz, and
     reduces to the plain law when ``dt = 0``. The exact solution of the linear spring-
@@ -291,8 +293,13 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
     u_h = un + h * f_prev / m_eff
     delta_a = delta - h * u_h
     if delta > 0.0:
-        kd = big_k * delta ** p
-        cd = big_c * delta ** q
+        if model == 0:
+            kd = big_k * delta
+            cd = big_c
+        else:
+            quarter = np.sqrt(np.sqrt(delta))
+            kd = big_k * delta * quarter * quarter
+            cd = big_c * quarter
         if dt <= 0.0:
             return kd + cd * un
         f = (kd + cd * u_h) / (1.0 + cd * h / m_eff)
