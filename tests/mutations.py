@@ -80,6 +80,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         why="damping ratio from restitution, zeta(e) = -ln e / sqrt(pi^2 + ln^2 e), pi^2 -> pi",
     ),
     Mutation(
+        name="step-rule-tc5",
+        path="coupler/contact_law.py",
+        old="DT_FRACTION_MAX = 0.05",
+        new="DT_FRACTION_MAX = 0.2",
+        tests=("tests/unit/test_dem_step_rule.py",),
+        why="the DEM step limit t_c/20 -> t_c/5 (the LIGGGHTS writer's old limit)",
+    ),
+    Mutation(
         name="normal-force-sampled",
         path="coupler/native/dem/contact_kernels.py",
         old="        f = (kd + cd * u_h) / (1.0 + cd * h / m_eff)",
