@@ -95,3 +95,18 @@ def test_a_step_at_the_limit_is_accepted_on_both_paths(tmp_path):
     inp = write_input(default, tmp_path / "default")
     assert abs(inp.dt / model.case_time_step(default) - 1.0) < 1e-14
     assert abs(inp.dt / (t_c / 20.0) - 1.0) < 1e-12
+
+
+def test_coupler_run_refuses_the_same_way_on_both_engines(tmp_path):
+    """Through the runner of ``coupler run``: native DEM and LIGGGHTS (refused before LIGGGHTS starts)."""
+    from coupler.runner import run_case
+
+    t_c = hooke_contact_time(1.0e6, MASS / 2.0, 0.5)
+    messages = {}
+    for engine in ("native", "external"):
+        case = load_case(CASES / "collision_pair.toml", [f"time.dem_dt={0.1 * t_c!r}", f"coupling.backend={engine}"])
+        with pytest.raises(CaseError) as refused:
+            run_case(case, tmp_path / engine)
+        messages[engine] = str(refused.value)
+    assert messages["native"] == messages["external"]
+    assert abs(_numbers(messages["native"])[2] / t_c - 1.0) < 5e-4
