@@ -66,9 +66,11 @@ class Mutation:
 
 DEM_TESTS = ("tests/unit/test_dem_kernels.py", "tests/unit/test_dem_contacts.py", "tests/unit/test_dem_step_rule.py",
              "tests/validation/test_dem_collision.py")
+#: The fast coupled tests; the settling tests (minutes each on two shared cores) are left out:
+#: add "tests/validation/test_coupled_settling.py" for a full check.
 COUPLED_TESTS = ("tests/unit/test_solid_reset.py", "tests/unit/test_solid_force.py",
                  "tests/validation/test_coupled_archimedes.py", "tests/validation/test_coupled_conservation.py",
-                 "tests/validation/test_coupled_settling.py")
+                 "tests/validation/test_coupled_rotation.py")
 
 MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
