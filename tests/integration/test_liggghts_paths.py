@@ -115,11 +115,12 @@ def test_collision_pair_same_on_both_paths(tmp_path):
     _require_native()
     results = {}
     for backend in ("external", "native"):
-        # the same explicit step on both paths (t_c/92); the contact is over by 0.027 s.
-        # Measured with DemModel: e = 0.4979 native, 0.4944 LIGGGHTS (0.7% apart); at
-        # t_c/37 the two integrators' phase of the first overlap differs more (1.5%).
+        # the same explicit step on both paths (t_c/474); the contact is over by 0.027 s. The
+        # native normal law is the mean over the step (e = 0.50002 at t_c/92, issue 14 item 5);
+        # LIGGGHTS samples it and depends on where the onset falls in the step (0.49439 at t_c/92,
+        # 0.50099 at t_c/500), so the two are compared where LIGGGHTS's own error is small.
         case = load_case(CASES / "collision_pair.toml", overrides=[
-            f"coupling.backend={backend}", "time.dem_dt=1e-5", "time.end=0.03", "output.interval=0.001",
+            f"coupling.backend={backend}", "time.dem_dt=2e-6", "time.end=0.03", "output.interval=0.001",
             "output.vtk=false", *LIGGGHTS_LAW])
         run_case(case, tmp_path / backend)
         results[backend] = _velocities(tmp_path / backend)[1]
