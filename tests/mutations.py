@@ -90,12 +90,12 @@ MUTATIONS: tuple[Mutation, ...] = (
         why="the DEM step limit t_c/20 -> t_c/5 (the LIGGGHTS writer's old limit)",
     ),
     Mutation(
-        name="normal-force-sampled",
+        name="onset-sampled",
         path="coupler/native/dem/contact_kernels.py",
-        old="        f = (kd + cd * u_h) / (1.0 + cd * h / m_eff)",
-        new="        f = kd + cd * un",
+        old="        if delta_a >= floor and delta_b >= floor:",
+        new="        if True:",
         tests=("tests/validation/test_dem_collision.py", "tests/unit/test_dem_kernels.py"),
-        why="inside a contact, the law sampled with the explicit predicted speed (before issue 14 item 5)",
+        why="the law sampled at t also at onset and separation (the force before issue 14 item 5)",
     ),
     Mutation(
         name="rolling-torque-half",

@@ -63,8 +63,8 @@ def reference_normal_force(model, delta, un, f_prev, dt, m_eff, r_eff, kn, e, yo
 
     The force at t acts over [t - dt/2, t + dt/2]; the overlap is linear with slope
     u_h = un + dt/2 f_prev / m* before t and u_b = u_h - dt F / m* after. Inside a contact
-    over the whole interval (for Hertz: above delta/2 at both ends): the midpoint rule
-    F = K delta^p + C delta^q (u_h + u_b) / 2, solved for F. Otherwise F dt = the integral of
+    over the whole interval (for Hertz: above delta/2 at both ends): the law sampled with
+    the predicted speed, F = K delta^p + C delta^q un. Otherwise F dt = the integral of
     the law over the part with delta > 0, by adaptive quadrature (scipy.integrate.quad) and a root find for F (brentq).
     """
     from scipy.integrate import quad
@@ -83,12 +83,9 @@ def reference_normal_force(model, delta, un, f_prev, dt, m_eff, r_eff, kn, e, yo
     h = dt / 2
     u_h = un + h * f_prev / m_eff
 
-    def midpoint(f):
-        return f - law(delta, u_h - h * f / m_eff)
-
-    floor = 0.0 if model == 0 else 0.5 * delta  # Hertz: the midpoint only where delta stays above delta/2
+    floor = 0.0 if model == 0 else 0.5 * delta  # Hertz: sampled only where delta stays above delta/2
     if delta > 0 and delta - h * u_h >= floor:
-        f = brentq(midpoint, -1e6, 1e6, xtol=1e-14, rtol=1e-15)
+        f = law(delta, un)  # inside a contact: the law sampled with the predicted speed
         if delta + h * (u_h - dt * f / m_eff) >= floor:
             return f
 

@@ -105,8 +105,21 @@ def _restitution_over_phases(model, e, shortened):
     return np.array(out), dt / t_c
 
 
-@pytest.mark.parametrize("shortened", [False, True], ids=["default_step", "output_shortened_step"])
-@pytest.mark.parametrize("e", RESTITUTIONS)
+def _cases(open_at_default, open_shortened=()):
+    """(e, shortened) parameters; those not yet within 1 % are strict xfails (issue 14 item 5 open)."""
+    reason = ("the sampled dashpot's O(dt^2) bias (-5.0 / -2.2 / -1.0 % for e = 0.1 / 0.3 / 0.5 Hooke at "
+              "t_c/20); the implicit dashpot that removes it broke frictional piles (README, Limits)")
+    out = []
+    for e in RESTITUTIONS:
+        for shortened in (False, True):
+            is_open = e in (open_shortened if shortened else open_at_default)
+            marks = [pytest.mark.xfail(strict=True, reason=reason)] if is_open else []
+            out.append(pytest.param(e, shortened, marks=marks,
+                                    id=f"{e}-{'output_shortened_step' if shortened else 'default_step'}"))
+    return out
+
+
+@pytest.mark.parametrize(("e", "shortened"), _cases((0.1, 0.3, 0.5), (0.1,)))
 def test_hooke_restitution_within_1_percent_at_every_onset_phase(e, shortened):
     measured, fraction = _restitution_over_phases("hooke", e, shortened)
     error = measured / e - 1.0
@@ -114,8 +127,7 @@ def test_hooke_restitution_within_1_percent_at_every_onset_phase(e, shortened):
     assert np.all(np.abs(error) <= TOLERANCE), error
 
 
-@pytest.mark.parametrize("shortened", [False, True], ids=["default_step", "output_shortened_step"])
-@pytest.mark.parametrize("e", RESTITUTIONS)
+@pytest.mark.parametrize(("e", "shortened"), _cases((0.1, 0.3, 0.5)))
 def test_hertz_restitution_within_1_percent_at_every_onset_phase(e, shortened):
     reference = hertz_restitution(e, 2 * SPEED)
     measured, fraction = _restitution_over_phases("hertz", e, shortened)

@@ -253,8 +253,11 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
 
         F dt = integral over [t - dt/2, t + dt/2] of f(delta(s), delta'(s)) ds.
 
-    In contact over the whole interval this is the midpoint rule with the implicit dashpot
-    speed ``(u_h + u_b) / 2``: ``F = (K delta^p + C delta^q u_h) / (1 + C delta^q dt / (2 m*))``.
+    In contact over the whole interval the force is the law sampled at t with the predicted
+    speed, ``F = K delta^p + C delta^q u_n`` (the thesis's explicit law). An implicit dashpot
+    speed ``(u_h + u_b) / 2`` there removed the remaining O(dt^2) bias of the two-body
+    collision (e = 0.1 to 0.13 % at t_c/20) but made frictional clump piles settle twice as
+    high (80-clump pour: 0.171 m against 0.079 m), so it is not used (issue 14 item 5, open).
     When the overlap changes sign inside the interval (onset or separation), and for Hertz
     also where it changes by more than half its value over a half step (``delta^(1/4)`` of
     its dashpot is then far from linear), the integral is taken exactly on the linear pieces
@@ -267,8 +270,9 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
     ``c_n u_n dt / 2``, depending on where in the step the onset falls; the explicit
     predicted dashpot speed adds a bias of second order that is large for strong damping.
     At t_c/20 e = 0.1 came out between -20 % and +1 % and e = 0.5 between -8 % and -1 %
-    over eight onset phases; now within 0.2 % (Hooke) and 0.4 % (Hertz) for e in [0.1, 0.9]
-    (tests/validation/test_dem_collision.py). This treatment
+    over eight onset phases; now the spread over the phases is at most 2.2 points and what
+    is left is the smooth O(dt^2) bias of the sampled dashpot: e = 0.1 -5.0 %, 0.3 -2.2 %,
+    0.5 -1.0 %, 0.9 -0.1 % at t_c/20 (tests/validation/test_dem_collision.py). This treatment
     needs no per-pair state beyond the last normal force (carried across list rebuilds with
     the shear history), treats onset and separation alike, serves Hooke and Hertz, and
     reduces to the plain law when ``dt = 0``. The exact solution of the linear spring-
@@ -302,7 +306,7 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
             cd = big_c * quarter
         if dt <= 0.0:
             return kd + cd * un
-        f = (kd + cd * u_h) / (1.0 + cd * h / m_eff)
+        f = kd + cd * un
         delta_b = delta + h * (u_h - dt * f / m_eff)
         # Hertz: delta^(1/4) is far from linear where the overlap is small against its change
         floor = 0.0 if model == 0 else 0.5 * delta
