@@ -62,7 +62,7 @@ def reference_normal_force(model, delta, un, f_prev, dt, m_eff, r_eff, kn, e, yo
     """The normal law as documented in ``contact_kernels.normal_force``, by brute force.
 
     The force at t acts over [t - dt/2, t + dt/2]; the overlap is linear with slope
-    u_h = un + dt/2 f_prev / m* before t and u_b = u_h - dt F / m* after. Inside a contact
+    u_h = un + dt/2 f_prev / m* (un if delta <= 0) before t and u_b = u_h - dt F / m* after. Inside a contact
     over the whole interval (for Hertz: above delta/2 at both ends): the law sampled with
     the predicted speed, F = K delta^p + C delta^q un. Otherwise F dt = the integral of
     the law over the part with delta > 0, by adaptive quadrature (scipy.integrate.quad) and a root find for F (brentq).
@@ -81,7 +81,7 @@ def reference_normal_force(model, delta, un, f_prev, dt, m_eff, r_eff, kn, e, yo
         return k_n * d + gamma_n * rate
 
     h = dt / 2
-    u_h = un + h * f_prev / m_eff
+    u_h = un + h * f_prev / m_eff if delta > 0 else un  # the own kick is taken out only while touching
 
     floor = 0.0 if model == 0 else 0.5 * delta  # Hertz: sampled only where delta stays above delta/2
     if delta > 0 and delta - h * u_h >= floor:

@@ -107,7 +107,7 @@ def _restitution_over_phases(model, e, shortened):
 
 def _cases(open_at_default, open_shortened=()):
     """(e, shortened) parameters; those not yet within 1 % are strict xfails (issue 14 item 5 open)."""
-    reason = ("the sampled dashpot's O(dt^2) bias (-5.0 / -2.2 / -1.0 % for e = 0.1 / 0.3 / 0.5 Hooke at "
+    reason = ("the sampled dashpot's O(dt^2) bias (-4.4 / -1.9 / -1.0 % for e = 0.1 / 0.3 / 0.5 Hooke at "
               "t_c/20); the implicit dashpot that removes it broke frictional piles (README, Limits)")
     out = []
     for e in RESTITUTIONS:
@@ -119,7 +119,7 @@ def _cases(open_at_default, open_shortened=()):
     return out
 
 
-@pytest.mark.parametrize(("e", "shortened"), _cases((0.1, 0.3, 0.5), (0.1,)))
+@pytest.mark.parametrize(("e", "shortened"), _cases((0.1, 0.3), (0.1,)))
 def test_hooke_restitution_within_1_percent_at_every_onset_phase(e, shortened):
     measured, fraction = _restitution_over_phases("hooke", e, shortened)
     error = measured / e - 1.0

@@ -270,8 +270,8 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
     ``c_n u_n dt / 2``, depending on where in the step the onset falls; the explicit
     predicted dashpot speed adds a bias of second order that is large for strong damping.
     At t_c/20 e = 0.1 came out between -20 % and +1 % and e = 0.5 between -8 % and -1 %
-    over eight onset phases; now the spread over the phases is at most 2.2 points and what
-    is left is the smooth O(dt^2) bias of the sampled dashpot: e = 0.1 -5.0 %, 0.3 -2.2 %,
+    over eight onset phases; now the spread over the phases is at most 3 points and what
+    is left is the smooth O(dt^2) bias of the sampled dashpot: e = 0.1 -4.4 %, 0.3 -1.9 %,
     0.5 -1.0 %, 0.9 -0.1 % at t_c/20 (tests/validation/test_dem_collision.py). This treatment
     needs no per-pair state beyond the last normal force (carried across list rebuilds with
     the shear history), treats onset and separation alike, serves Hooke and Hertz, and
@@ -294,7 +294,9 @@ def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star
         big_c = damping * np.sqrt(2.0 * e_star * sr * m_eff)
         q = 0.25
     h = 0.5 * dt
-    u_h = un + h * f_prev / m_eff
+    # the contact's own last kick is taken out only while it touches: out of contact, f_prev of a
+    # clump in a pile is mostly balanced by its other contacts, and removing it made a repulsion at a gap
+    u_h = un + h * f_prev / m_eff if delta > 0.0 else un
     delta_a = delta - h * u_h
     if delta > 0.0:
         if model == 0:
