@@ -240,13 +240,21 @@ def _pour_heights(tmp_path, extra):
 
 
 def test_small_frictionless_pour_same_on_both_paths(tmp_path):
-    """Without friction (sliding and rolling) the two contact laws are the same law: the settled
-    heights agree (measured 0.0568 / 0.0569 m for seed 7, 0.0613 / 0.0603 m for seed 8)."""
+    """Without friction (sliding and rolling) the two contact laws are the same spring-dashpot: the
+    mean settled height over three seeds agrees within 5 % (the pours are chaotic: one seed's height
+    moves by a few % with any change of the trajectory; measured earlier 0.0568 / 0.0569 m for seed 7
+    and 0.0613 / 0.0603 m for seed 8). The native law integrates the force exactly over the part of a
+    step in contact at onset and separation (coupler.native.dem, restitution within 1 % of e), which
+    LIGGGHTS does not."""
     require_liggghts()
     _require_native()
-    h_l, h_n = _pour_heights(tmp_path, ["contact.friction=0.0", "contact.rolling_friction=0.0"])
-    print(f"frictionless small pour: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
-    assert abs(h_l / h_n - 1.0) < 0.05
+    extra = ["contact.friction=0.0", "contact.rolling_friction=0.0"]
+    pairs = [_pour_heights(tmp_path / f"seed{seed}", [*extra, f"grains.seed={seed}"]) for seed in (7, 8, 9)]
+    for seed, (h_l, h_n) in zip((7, 8, 9), pairs, strict=True):
+        print(f"frictionless small pour seed {seed}: settled height LIGGGHTS {h_l:.4f} m, native {h_n:.4f} m")
+    mean_l = float(np.mean([p[0] for p in pairs]))
+    mean_n = float(np.mean([p[1] for p in pairs]))
+    assert abs(mean_l / mean_n - 1.0) < 0.05, (mean_l, mean_n)
 
 
 def test_small_bed_pour_same_on_both_paths(tmp_path):

@@ -55,7 +55,6 @@ __all__ = [
     "gather_body_forces",
     "body_contact_sum",
     "rolling_torque",
-    "normal_force",
 ]
 
 
@@ -79,7 +78,7 @@ def local_frame(nx, ny, nz):  # pragma: no cover - numba
 
 @njit(cache=True)
 def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
-                  model, kn, kt, damping, e_star, g_star, mu, cap=0, f_prev=0.0):  # pragma: no cover - numba
+                  model, kn, kt, damping, e_star, g_star, mu, cap=0):  # pragma: no cover - numba
     """Voigt / Hertz-Mindlin force on sphere i of one contact; updates ``shear`` in place.
 
     Parameters
@@ -87,8 +86,7 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
     nx, ny, nz : float
         Unit normal from i to j (``e_xi``, A.3.74).
     delta : float
-        Overlap, m; at most ``|u_n| dt / 2`` below zero (a contact that begins or ends
-        within half a step, see :func:`normal_force`): then only a normal force.
+        Overlap, m (> 0).
     ux, uy, uz : float
         Velocity of i's contact point relative to j's, m/s (compression positive along n).
     shear : (3,) float64
@@ -116,9 +114,6 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
         spring force ``k_t |s|`` is compared with ``mu |F_n|``; above it the force is
         ``mu |F_n|`` along the spring, ``s`` is rescaled to ``mu |F_n| / k_t`` and the
         dashpot is dropped; below it the force is spring + dashpot, uncapped.
-    f_prev : float
-        Normal force of this contact at the previous step, N (compression positive), see
-        :func:`normal_force`.
 
     Returns
     -------
@@ -126,19 +121,18 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
         Force on sphere i, N, global frame (A.3.115).
     """
     un = ux * nx + uy * ny + uz * nz
-    f_xi = normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star)  # A.3.104 + dashpot
     if model == 0:
+        knn = kn
         ktt = kt
+        cn = 2.0 * damping * np.sqrt(kn * m_eff)
         ct = 2.0 * damping * np.sqrt(kt * m_eff)
     else:
-        ktt = 8.0 * g_star * np.sqrt(r_eff * max(delta, 0.0))
+        sq = np.sqrt(r_eff * delta)
+        knn = 4.0 / 3.0 * e_star * sq
+        ktt = 8.0 * g_star * sq
+        cn = damping * np.sqrt(2.0 * e_star * sq * m_eff)
         ct = damping * np.sqrt(ktt * m_eff)
-    if delta <= 0.0:
-        # not yet (or no longer) touching: normal force only, no tangential history
-        shear[0] = 0.0
-        shear[1] = 0.0
-        shear[2] = 0.0
-        return -f_xi * nx, -f_xi * ny, -f_xi * nz
+    f_xi = knn * delta + cn * un  # A.3.104 plus the dashpot
     ex, ey, ez, zx, zy, zz = local_frame(nx, ny, nz)
     # carry the history into the current tangent plane, keeping its length
     s_eta = shear[0] * ex + shear[1] * ey + shear[2] * ez
@@ -197,135 +191,6 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
 
 
 @njit(cache=True)
-def _half_impulse(d0, d1, slope, h, big_k, p, big_c, q):  # pragma: no cover - numba
-    """Impulse (N s) of ``K delta^p + C delta^q delta'`` over a half step ``h`` (s) in which the
-    overlap runs linearly from ``d0`` to ``d1`` (m) at ``slope`` (m/s), counting only ``delta > 0``."""
-    p0 = max(d0, 0.0)
-    p1 = max(d1, 0.0)
-    if p0 == 0.0 and p1 == 0.0:
-        return 0.0
-    dashpot = big_c * (p1 ** (q + 1.0) - p0 ** (q + 1.0)) / (q + 1.0)
-    if p0 > 0.0 and p1 > 0.0:
-        # in contact all along: slope = (p1 - p0) / h, written so that a small slope does not divide
-        if p == 1.0:
-            return h * big_k * 0.5 * (p0 + p1) + dashpot
-        if abs(p1 - p0) <= 1e-6 * p0:
-            return h * big_k * (0.5 * (p0 + p1)) ** p + dashpot  # midpoint, error (1e-6)^2
-        return h * big_k * (p1 ** (p + 1.0) - p0 ** (p + 1.0)) / ((p + 1.0) * (p1 - p0)) + dashpot
-    # the overlap changes sign within the half step, so |slope| h >= max(p0, p1): no blow-up
-    return big_k * (p1 ** (p + 1.0) - p0 ** (p + 1.0)) / ((p + 1.0) * slope) + dashpot
-
-
-@njit(cache=True)
-def normal_force(delta, un, f_prev, dt, m_eff, r_eff, model, kn, damping, e_star):  # pragma: no cover - numba
-    """Normal contact force (N, compression positive): the law's mean over the step it acts on.
-
-    Parameters
-    ----------
-    delta : float
-        Overlap at the force's time t, m (may be slightly negative, see below).
-    un : float
-        Approach speed ``d delta / dt`` from the velocities predicted at t, m/s.
-    f_prev : float
-        This contact's normal force at the previous step, N (0 if it was not touching).
-    dt : float
-        Time step, s (0: the law sampled at ``delta``, ``un``).
-    m_eff, r_eff : float
-        Effective mass (kg) and radius (m).
-    model : int
-        0 Hooke (``f = k_n delta + c_n delta'``, ``c_n = 2 zeta sqrt(k_n m*)``), 1 Hertz
-        (``f = 4/3 E* sqrt(R*) delta^(3/2) + gamma sqrt(2 E* sqrt(R*) m*) delta^(1/4) delta'``).
-    kn : float
-        Hooke stiffness, N/m.
-    damping : float
-        Hooke zeta, or the Hertz factor ``gamma = -2 sqrt(5/6) beta``.
-    e_star : float
-        Hertz effective modulus, Pa.
-
-    Notes
-    -----
-    In the velocity-Verlet step the force at t acts over ``[t - dt/2, t + dt/2]``. On the
-    discrete trajectory the overlap is piecewise linear over that interval: it arrives at
-    ``delta`` with the half-step approach speed ``u_h = un + (dt/2) f_prev / m*`` (the
-    predicted speed without this contact's own last half kick), and leaves with
-    ``u_b = u_h - dt F / m*`` (after its kick F). The force returned is the mean of the law
-    over the interval along that path, counting only the part with ``delta > 0``:
-
-        F dt = integral over [t - dt/2, t + dt/2] of f(delta(s), delta'(s)) ds.
-
-    In contact over the whole interval the force is the law sampled at t with the predicted
-    speed, ``F = K delta^p + C delta^q u_n`` (the thesis's explicit law). An implicit dashpot
-    speed ``(u_h + u_b) / 2`` there removed the remaining O(dt^2) bias of the two-body
-    collision (e = 0.1 to 0.13 % at t_c/20) but made frictional clump piles settle twice as
-    high (80-clump pour: 0.171 m against 0.079 m), so it is not used (issue 14 item 5, open).
-    When the overlap changes sign inside the interval (onset or separation), and for Hertz
-    also where it changes by more than half its value over a half step (``delta^(1/4)`` of
-    its dashpot is then far from linear), the integral is taken exactly on the linear pieces
-    (the terms are derivatives of powers of delta), and F, which appears in ``u_b``, by a
-    few fixed-point sweeps (a contraction: each changes F by about ``C dt / 2 m*`` times the
-    last change).
-
-    Why: sampled at t only, the Hooke dashpot switches on and off with a jump of
-    ``c_n u_n``, and the impulse of the steps of onset and separation is wrong by up to
-    ``c_n u_n dt / 2``, depending on where in the step the onset falls; the explicit
-    predicted dashpot speed adds a bias of second order that is large for strong damping.
-    At t_c/20 e = 0.1 came out between -20 % and +1 % and e = 0.5 between -8 % and -1 %
-    over eight onset phases; now the spread over the phases is at most 3 points and what
-    is left is the smooth O(dt^2) bias of the sampled dashpot: e = 0.1 -4.4 %, 0.3 -1.9 %,
-    0.5 -1.0 %, 0.9 -0.1 % at t_c/20 (tests/validation/test_dem_collision.py). This treatment
-    needs no per-pair state beyond the last normal force (carried across list rebuilds with
-    the shear history), treats onset and separation alike, serves Hooke and Hertz, and
-    reduces to the plain law when ``dt = 0``. The exact solution of the linear spring-
-    dashpot over the step would serve Hooke only, and only for two otherwise free bodies.
-
-    References
-    ----------
-    Thesis Eq. (A.3.104) (normal spring) with the dashpot of appendix A.3.4.
-    """
-    if model == 0:
-        big_k = kn
-        p = 1.0
-        big_c = 2.0 * damping * np.sqrt(kn * m_eff)
-        q = 0.0
-    else:
-        sr = np.sqrt(r_eff)
-        big_k = 4.0 / 3.0 * e_star * sr
-        p = 1.5
-        big_c = damping * np.sqrt(2.0 * e_star * sr * m_eff)
-        q = 0.25
-    h = 0.5 * dt
-    # the contact's own last kick is taken out only while it touches: out of contact, f_prev of a
-    # clump in a pile is mostly balanced by its other contacts, and removing it made a repulsion at a gap
-    u_h = un + h * f_prev / m_eff if delta > 0.0 else un
-    delta_a = delta - h * u_h
-    if delta > 0.0:
-        if model == 0:
-            kd = big_k * delta
-            cd = big_c
-        else:
-            quarter = np.sqrt(np.sqrt(delta))
-            kd = big_k * delta * quarter * quarter
-            cd = big_c * quarter
-        if dt <= 0.0:
-            return kd + cd * un
-        f = kd + cd * un
-        delta_b = delta + h * (u_h - dt * f / m_eff)
-        # Hertz: delta^(1/4) is far from linear where the overlap is small against its change
-        floor = 0.0 if model == 0 else 0.5 * delta
-        if delta_a >= floor and delta_b >= floor:
-            return f
-    elif dt <= 0.0:
-        return 0.0
-    else:
-        f = 0.0
-    first = _half_impulse(delta_a, delta, u_h, h, big_k, p, big_c, q)
-    for _ in range(8):
-        u_b = u_h - dt * f / m_eff
-        f = (first + _half_impulse(delta, delta + h * u_b, u_b, h, big_k, p, big_c, q)) / dt
-    return f
-
-
-@njit(cache=True)
 def rolling_torque(nx, ny, nz, f_normal, wx, wy, wz, r_eff, inertia_eff, dt, mu_roll):  # pragma: no cover
     """Constant-directional-torque rolling resistance on i (N m): ``-mu_r F_n R* w_t / |w_t|``.
 
@@ -366,7 +231,7 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
                        position, velocity, omega, mass, active,
                        row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
                        box_length, periodic, dt,
-                       model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll, cap=0, reach=0.0):
+                       model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll, cap=0):
     """Forces of all listed sphere pairs (moving-moving and moving-fixed).
 
     Parameters
@@ -407,9 +272,6 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
         Rolling friction coefficient (0: off, the thesis model), see :func:`rolling_torque`.
     cap : int
         Coulomb cap variant (0 total, 1 spring), see :func:`contact_force`.
-    reach : float
-        m; pairs with a gap below ``reach`` get a force too (a contact that begins within the
-        half step, :func:`normal_force`): ``dt`` times the largest contact-point speed.
     """
     for i in prange(n_moving):
         bi = sphere_body[i]
@@ -424,7 +286,7 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
             d2 = dx * dx + dy * dy + dz * dz
             rsum = ri + rj
             alive = active[bi] and (bj < 0 or active[bj])
-            if d2 >= (rsum + reach) * (rsum + reach) or not alive or d2 == 0.0:
+            if d2 >= rsum * rsum or not alive or d2 == 0.0:
                 in_contact[k] = False
                 for c in range(3):
                     shear[k, c] = 0.0
@@ -462,9 +324,8 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
                 wrz = omega[bi, 2]
                 i_eff = _min3(inertia, bi)
             r_eff = ri * rj / rsum
-            f_prev = -(pair_force[k, 0] * nx + pair_force[k, 1] * ny + pair_force[k, 2] * nz)
             fx, fy, fz = contact_force(nx, ny, nz, delta, ux, uy, uz, shear[k], m_eff, r_eff, dt,
-                                       model, kn, kt, damping, e_star, g_star, mu, cap, f_prev)
+                                       model, kn, kt, damping, e_star, g_star, mu, cap)
             pair_force[k, 0] = fx
             pair_force[k, 1] = fy
             pair_force[k, 2] = fz
@@ -473,14 +334,12 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
             pair_torque_arm[k, 2] = nx * fy - ny * fx
             pair_torque_arm[k, 3] = ai
             pair_torque_arm[k, 4] = aj
-            rx = ry = rz = 0.0
-            if delta > 0.0:
-                rx, ry, rz = rolling_torque(nx, ny, nz, -(fx * nx + fy * ny + fz * nz), wrx, wry, wrz, r_eff, i_eff,
-                                            dt, mu_roll)
+            rx, ry, rz = rolling_torque(nx, ny, nz, -(fx * nx + fy * ny + fz * nz), wrx, wry, wrz, r_eff, i_eff,
+                                        dt, mu_roll)
             pair_torque_arm[k, 5] = rx
             pair_torque_arm[k, 6] = ry
             pair_torque_arm[k, 7] = rz
-            in_contact[k] = delta > 0.0 or fx != 0.0 or fy != 0.0 or fz != 0.0
+            in_contact[k] = True
 
 
 @njit(cache=True, parallel=True)
@@ -489,7 +348,7 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                        row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
                        wall_point, wall_normal, wall_mu, wall_shear, wall_force, wall_touch, dt,
                        model, kn, kt, damping, e_star, g_star,
-                       body_force, body_torque, inertia, mu_roll, cap=0, reach=0.0):
+                       body_force, body_torque, inertia, mu_roll, cap=0):
     """Sum pair forces per body and add the sphere-wall contacts (one thread per body).
 
     Parameters
@@ -515,8 +374,6 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
         Principal moments (kg m^2) and rolling friction, see :func:`sphere_pair_forces`.
     cap : int
         Coulomb cap variant (0 total, 1 spring), see :func:`contact_force`.
-    reach : float
-        m; spheres closer than ``reach`` to a wall get its force (see :func:`sphere_pair_forces`).
 
     Notes
     -----
@@ -529,8 +386,7 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
                          body_sphere_start, sphere_position, sphere_radius, position, velocity, omega, mass, active,
                          row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
                          wall_point, wall_normal, wall_mu, wall_shear, wall_force, wall_touch, dt,
-                         model, kn, kt, damping, e_star, g_star, inertia, mu_roll, cap, body_force, body_torque,
-                         reach)
+                         model, kn, kt, damping, e_star, g_star, inertia, mu_roll, cap, body_force, body_torque)
 
 
 @njit(cache=True)
@@ -539,7 +395,7 @@ def body_contact_sum(b_lo, b_hi, body_sphere_start, sphere_position, sphere_radi
                      row_start, reverse_start, reverse_pair, pair_force, pair_torque_arm, in_contact,
                      wall_point, wall_normal, wall_mu, wall_shear, wall_force, wall_touch, dt,
                      model, kn, kt, damping, e_star, g_star, inertia, mu_roll, cap,
-                     body_force, body_torque, reach):  # pragma: no cover - numba
+                     body_force, body_torque):  # pragma: no cover - numba
     """Contact force (N) and torque about the centre of mass (N m) of bodies ``b_lo:b_hi``: pairs and walls.
 
     A block of :func:`gather_body_forces` (same arguments), written to ``body_force`` and
@@ -595,7 +451,7 @@ def body_contact_sum(b_lo, b_hi, body_sphere_start, sphere_position, sphere_radi
                         + (sphere_position[s, 1] - wall_point[w, 1]) * nwy
                         + (sphere_position[s, 2] - wall_point[w, 2]) * nwz)
                 delta = rs - dist
-                if delta <= -reach or (delta <= 0.0 and reach == 0.0):
+                if delta <= 0.0:
                     if wall_touch[s, w]:
                         wall_touch[s, w] = False
                         for c in range(3):
@@ -614,19 +470,16 @@ def body_contact_sum(b_lo, b_hi, body_sphere_start, sphere_position, sphere_radi
                 ux = velocity[b, 0] + omega[b, 1] * az - omega[b, 2] * ay
                 uy = velocity[b, 1] + omega[b, 2] * ax - omega[b, 0] * az
                 uz = velocity[b, 2] + omega[b, 0] * ay - omega[b, 1] * ax
-                f_prev = -(wall_force[s, w, 0] * nx + wall_force[s, w, 1] * ny + wall_force[s, w, 2] * nz)
                 wx, wy, wz = contact_force(nx, ny, nz, delta, ux, uy, uz, wall_shear[s, w], mass[b], rs,
-                                           dt, model, kn, kt, damping, e_star, g_star, wall_mu[w], cap, f_prev)
+                                           dt, model, kn, kt, damping, e_star, g_star, wall_mu[w], cap)
                 wall_force[s, w, 0] = wx
                 wall_force[s, w, 1] = wy
                 wall_force[s, w, 2] = wz
                 fx += wx
                 fy += wy
                 fz += wz
-                rx = ry = rz = 0.0
-                if delta > 0.0:
-                    rx, ry, rz = rolling_torque(nx, ny, nz, -(wx * nx + wy * ny + wz * nz), omega[b, 0],
-                                                omega[b, 1], omega[b, 2], rs, i_min, dt, mu_roll)
+                rx, ry, rz = rolling_torque(nx, ny, nz, -(wx * nx + wy * ny + wz * nz), omega[b, 0], omega[b, 1],
+                                            omega[b, 2], rs, i_min, dt, mu_roll)
                 tx += a * (ny * wz - nz * wy) + rx
                 ty += a * (nz * wx - nx * wz) + ry
                 tz += a * (nx * wy - ny * wx) + rz

@@ -108,8 +108,7 @@ def update_bodies(finish, start, dt, exit_time_new,
                   reference_position, displacement_sq, exited,
                   wall_point, wall_normal, wall_mu, wall_shear, wall_force, wall_touch,
                   grid_lower, box_length, periodic, exit_axis, exit_side, exit_coordinate,
-                  model, kn, kt, damping, e_star, g_star, velocity_predicted, omega_predicted, mu_roll, cap,
-                  reach):
+                  model, kn, kt, damping, e_star, g_star, velocity_predicted, omega_predicted, mu_roll, cap):
     """Everything of a step that is local to one body, in one parallel region over the bodies.
 
     With ``finish``: gather the contact forces of the body (pairs already computed by
@@ -130,7 +129,7 @@ def update_bodies(finish, start, dt, exit_time_new,
                              velocity_predicted, omega_predicted, mass, active, row_start, reverse_start,
                              reverse_pair, pair_force, pair_torque_arm, in_contact, wall_point, wall_normal, wall_mu,
                              wall_shear, wall_force, wall_touch, dt, model, kn, kt, damping, e_star, g_star, inertia,
-                             mu_roll, cap, body_force, body_torque, reach)
+                             mu_roll, cap, body_force, body_torque)
         _move_block(lo, hi, finish, start, dt, exit_time_new,
                     position, quaternion, velocity, omega_body, omega, inv_mass, inertia, active, exit_time,
                     body_sphere_start, sphere_offset, sphere_position,
@@ -229,13 +228,6 @@ def advance(n_steps, dt, time,
     n_bodies = position.shape[0]
     half_skin2 = 0.25 * skin * skin
     n_rebuilds = 0
-    # reach of a body's contact points from its centre (m), for the speed bound of `reach`
-    extent = np.zeros(n_bodies)
-    for b in range(n_bodies):
-        for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
-            arm = np.sqrt(sphere_offset[s, 0] ** 2 + sphere_offset[s, 1] ** 2 + sphere_offset[s, 2] ** 2)
-            extent[b] = max(extent[b], arm + sphere_radius[s])
-    reach = 0.0
     displacement_sq = np.zeros(n_bodies)
     exited = np.zeros(n_bodies, dtype=np.bool_)
     update_bodies(False, True, dt, time + dt,
@@ -246,39 +238,22 @@ def advance(n_steps, dt, time,
                   reference_position, displacement_sq, exited,
                   wall_point, wall_normal, wall_mu, wall_shear, wall_force, wall_touch,
                   grid_lower, box_length, periodic, exit_axis, exit_side, exit_coordinate,
-                  model, kn, kt, damping, e_star, g_star, velocity_predicted, omega_predicted, mu_roll, cap,
-                  reach)
+                  model, kn, kt, damping, e_star, g_star, velocity_predicted, omega_predicted, mu_roll, cap)
     for step in range(n_steps):
         any_exit = False
         worst = 0.0
-        fastest = 0.0
         for b in range(n_bodies):
             if exited[b]:
                 any_exit = True
             if displacement_sq[b] > worst:
                 worst = displacement_sq[b]
-            if active[b]:
-                speed = (np.sqrt(velocity_predicted[b, 0] ** 2 + velocity_predicted[b, 1] ** 2
-                                 + velocity_predicted[b, 2] ** 2)
-                         + extent[b] * np.sqrt(omega_predicted[b, 0] ** 2 + omega_predicted[b, 1] ** 2
-                                               + omega_predicted[b, 2] ** 2))
-                fastest = max(fastest, speed)
-        # a pair closes at most at twice the fastest contact point; dt/2 of that is the reach of
-        # a contact that begins within the half step; twice that covers the contact's own last kick
-        reach = 2.0 * dt * fastest
         if any_exit or worst > half_skin2:
-            old_start = row_start
-            old_neighbour = neighbour
-            old_force = pair_force
             row_start, neighbour, shear, reverse_start, reverse_pair = rebuild_lists(
                 sphere_position, sphere_radius, sphere_body, n_moving, active,
                 grid_lower, cell_size, n_cells, box_length, periodic, skin, use_bitonic,
-                old_start, old_neighbour, shear)
+                row_start, neighbour, shear)
             k = neighbour.shape[0]
             pair_force = np.zeros((k, 3))
-            if old_start.shape[0] == row_start.shape[0]:
-                # the last normal force of each pair, which the normal law needs (contact_kernels.normal_force)
-                transfer_history(old_start, old_neighbour, old_force, row_start, neighbour, pair_force)
             pair_torque_arm = np.zeros((k, 8))
             in_contact = np.zeros(k, dtype=np.bool_)
             reference_position[:, :] = sphere_position[:n_moving]
@@ -287,7 +262,7 @@ def advance(n_steps, dt, time,
                            position, velocity_predicted, omega_predicted, mass, active,
                            row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact,
                            box_length, periodic, dt, model, kn, kt, damping, e_star, g_star, mu, inertia, mu_roll,
-                           cap, reach)
+                           cap)
         update_bodies(True, step < n_steps - 1, dt, time + (step + 2) * dt,
                       position, quaternion, velocity, omega_body, omega, inv_mass, mass, inertia, active, exit_time,
                       body_sphere_start, sphere_offset, sphere_position, sphere_radius,
@@ -296,7 +271,6 @@ def advance(n_steps, dt, time,
                       reference_position, displacement_sq, exited,
                       wall_point, wall_normal, wall_mu, wall_shear, wall_force, wall_touch,
                       grid_lower, box_length, periodic, exit_axis, exit_side, exit_coordinate,
-                      model, kn, kt, damping, e_star, g_star, velocity_predicted, omega_predicted, mu_roll, cap,
-                      reach)
+                      model, kn, kt, damping, e_star, g_star, velocity_predicted, omega_predicted, mu_roll, cap)
     return (row_start, neighbour, shear, pair_force, pair_torque_arm, in_contact, reverse_start, reverse_pair,
             n_rebuilds)
