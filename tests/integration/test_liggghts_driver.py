@@ -173,7 +173,7 @@ def test_invalid_input_reported_in_one_line_and_this_process_survives(tmp_path, 
     assert os.getpid() > 0
 
 
-def test_cli_prints_liggghts_error_in_one_line_and_exits_2(tmp_path):
+def test_cli_prints_liggghts_error_in_one_line_and_exits_3(tmp_path):
     require_liggghts()
     env = dict(os.environ, COUPLER_LIGGGHTS_TEMPLATES=str(_broken_templates(tmp_path)))
     result = subprocess.run(
@@ -183,7 +183,7 @@ def test_cli_prints_liggghts_error_in_one_line_and_exits_2(tmp_path):
     )
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     print(result.stderr)
-    assert result.returncode == 2
+    assert result.returncode == 3  # an external-code failure (README, Safety)
     assert len(lines) == 1
     assert "ERROR: Invalid fix style" in lines[0] and "multisphere_typo" in lines[0]
 

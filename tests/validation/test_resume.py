@@ -119,3 +119,43 @@ def test_resume_refuses_a_changed_physical_key_and_allows_a_later_end(tmp_path):
     assert longer.returncode == 0, longer.stderr
     with h5py.File(run / "results.h5", "r") as f:
         np.testing.assert_allclose(f["time"][...], np.arange(7) * 0.05, rtol=0, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_killed_external_coupled_run_resumes_where_it_stopped(tmp_path):
+    """kill -9 an openfoam + liggghts run of the settling sphere and resume it.
+
+    What a resumed external run cannot carry over: LIGGGHTS's contact histories (not in play here:
+    the sphere touches nothing) and LIGGGHTS's integrator state: restarted with the saved pose and
+    velocities, its first half-kick uses the loads of the checkpoint, so the first DEM step after the
+    resume differs by the change of the fluid force over that step. OpenFOAM restarts from the time
+    folder its checkpoint carries (bit for bit, tests/integration/test_foam_participant.py).
+    Measured: 1.9e-7 m after the remaining 0.05 s. Bound: 1e-3 of a cell (2.5e-6 m), far below what
+    the coupling resolves (the solid fraction is sampled at a quarter cell).
+    """
+    from tests.conftest import require_liggghts, require_openfoam
+
+    require_openfoam()
+    require_liggghts()
+    case = str(REPO / "cases" / "settling_sphere.toml")
+    sets = ["--set", 'coupling.backend="external"', "--set", "time.end=0.06", "--set", "output.interval=0.005",
+            "--set", "output.checkpoint_interval=0.01", "--set", "output.vtk=false"]
+    whole = tmp_path / "whole"
+    done = _coupler("run", case, "--out", str(whole), *sets)
+    assert done.returncode == 0, done.stderr
+    reference = _read(whole / "results.h5")
+    killed = tmp_path / "killed"
+    proc = _coupler("run", case, "--out", str(killed), *sets, wait=False)
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None and _frames(killed / "results.h5") < 7:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    resumed = _coupler("run", "--resume", str(killed))
+    assert resumed.returncode == 0, resumed.stderr
+    got = _read(killed / "results.h5")
+    np.testing.assert_allclose(got["time"], reference["time"], rtol=0, atol=1e-12)
+    gap = float(np.abs(got["position"] - reference["position"]).max())
+    print(f"\nexternal resume: largest position difference from the uninterrupted run {gap:.3e} m")
+    assert gap <= 1e-3 * 0.0025
