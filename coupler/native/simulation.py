@@ -20,9 +20,13 @@ One coupled step of length ``dt`` (the order is part of the method; METHOD.md, "
    lost 1.4 % of the water in 40 steps of grains falling into a closed box). The pressure
    equation sees the fluid mixture density (water/air) only; see *Density in the pressure
    equation* below.
-5. Bodies: ``n_sub`` DEM sub-steps of ``dt / n_sub`` with the fluid force and torque held,
-   gravity and contacts evaluated every sub-step (Eqs. (A.3.45), (A.3.55)); ``n_sub`` is the
-   smallest integer with ``dt / n_sub <= dem.stable_dt()`` (or ``time.dem_substeps``).
+5. Bodies: ``k`` DEM steps with the fluid force and torque held, gravity and contacts evaluated
+   every step (Eqs. (A.3.45), (A.3.55)); the loop makes the fluid step ``dt`` a whole number ``k``
+   of DEM steps (coupler.simulation, *Time-step policy*; ``time.dem_substeps`` fixes ``k``).
+
+The step itself is engine-agnostic (:class:`coupler.coupling.step.CoupledStep`); this module keeps
+the native physics notes, the contact-free bodies and :class:`CoupledModel`, the step on the native
+participants.
 6. Solid fraction ``alpha^{n+1}`` at the new poses (used by the next step's reset and force).
 
 The reset of a step uses the body velocity that the previous step's DEM produced, i.e. the
