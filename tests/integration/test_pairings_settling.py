@@ -3,7 +3,7 @@ openfoam/native and native/liggghts, through ``coupler run``'s one loop.
 
 Scene: ``cases/settling_sphere.toml`` at D/dx = 8 and Re about 10 (a 10 mm sphere of 2650 kg/m3
 in a liquid of 1000 kg/m3 and 0.23 Pa s, released from rest in a closed 4 D x 4 D x 10 D box:
-82k cells, so that the two OpenFOAM pairings fit CI).
+82k cells, OpenFOAM on 2 ranks, so that the two OpenFOAM pairings fit CI).
 
 References: the terminal velocity of Schiller & Naumann's drag law, C_D = 24/Re (1 + 0.15 Re^0.687),
 times Di Felice's (1996) wall factor for a sphere on the axis of a tube, the square section taken
@@ -34,7 +34,7 @@ SETTINGS = (
     f"domain.upper=[{BOX[0]}, {BOX[1]}, {BOX[2]}]",
     f"domain.cell_size={D / 8}",
     f"grains.bodies[0].position=[{BOX[0] / 2}, {BOX[1] / 2}, 0.08]",
-    "time.end=0.4",
+    "time.end=0.38",
     "output.interval=0.005",
     "output.vtk=false",
     "output.contacts=false",
@@ -42,8 +42,8 @@ SETTINGS = (
 )
 PAIRINGS = {
     "native/native": ('coupling.fluid="native"', 'coupling.dem="native"'),
-    "openfoam/liggghts": ('coupling.fluid="openfoam"', 'coupling.dem="liggghts"'),
-    "openfoam/native": ('coupling.fluid="openfoam"', 'coupling.dem="native"'),
+    "openfoam/liggghts": ('coupling.fluid="openfoam"', 'coupling.dem="liggghts"', "coupling.ranks=2"),
+    "openfoam/native": ('coupling.fluid="openfoam"', 'coupling.dem="native"', "coupling.ranks=2"),
     "native/liggghts": ('coupling.fluid="native"', 'coupling.dem="liggghts"'),
 }
 SPEEDS: dict[str, float] = {}
