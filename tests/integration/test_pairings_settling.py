@@ -48,7 +48,6 @@ PAIRINGS = {
     "openfoam/native": ('coupling.fluid="openfoam"', 'coupling.dem="native"', "coupling.ranks=2"),
     "native/liggghts": ('coupling.fluid="native"', 'coupling.dem="liggghts"'),
 }
-SPEEDS: dict[str, float] = {}
 
 
 def reference() -> float:
@@ -63,21 +62,14 @@ def window_speed(t: np.ndarray, z: np.ndarray, upper: float, lower: float) -> fl
     return (upper - lower) / (t_low - t_up)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("pairing", list(PAIRINGS))
-def test_settling_sphere_on_every_pairing(pairing, tmp_path):
-    if "openfoam" in pairing:
-        require_openfoam()
-    if "liggghts" in pairing:
-        require_liggghts()
+def _settle(pairing: str, tmp_path) -> float:
     case = load_case(CASES / "settling_sphere.toml", (*SETTINGS, *PAIRINGS[pairing]))
-    run_case(case, tmp_path / "run")
-    with ResultsReader(tmp_path / "run" / "results.h5") as r:
+    run_case(case, tmp_path / pairing.replace("/", "-"))
+    with ResultsReader(tmp_path / pairing.replace("/", "-") / "results.h5") as r:
         t, z = r.time, r.bodies("position")[:, 0, 2]
         lateral = float(np.abs(r.bodies("position")[:, 0, :2] - np.array(BOX[:2]) / 2).max())
     speed = window_speed(t, z, 5.5 * D, 3.5 * D)
     first, second = window_speed(t, z, 5.5 * D, 4.5 * D), window_speed(t, z, 4.5 * D, 3.5 * D)
-    SPEEDS[pairing] = speed
     expected = reference()
     re = RHO_F * speed * D / MU
     print(f"\n{pairing}: {speed:.4f} m/s (Re {re:.1f}; halves {first:.4f} / {second:.4f}), reference "
@@ -92,18 +84,19 @@ def test_settling_sphere_on_every_pairing(pairing, tmp_path):
     # reset, +27 %).
     assert abs(speed / expected - 1.0) <= 0.12, speed / expected
     assert lateral < 0.1 * D
+    return speed
 
 
 @pytest.mark.slow
-def test_the_four_pairings_agree_within_three_percent():
-    missing = [p for p in PAIRINGS if p not in SPEEDS]
-    if missing:
-        pytest.skip(f"needs the pairing runs of this module first (missing {missing})")
+def test_settling_sphere_on_the_four_pairings(tmp_path):
+    require_openfoam()
+    require_liggghts()
+    speeds = {pairing: _settle(pairing, tmp_path) for pairing in PAIRINGS}
     expected = reference()
     print("\npairing              speed (m/s)   / reference   / native")
-    for pairing, speed in SPEEDS.items():
-        print(f"{pairing:20s} {speed:10.4f} {speed / expected:12.4f} {speed / SPEEDS['native/native']:10.4f}")
-    values = np.array(list(SPEEDS.values()))
+    for pairing, speed in speeds.items():
+        print(f"{pairing:20s} {speed:10.4f} {speed / expected:12.4f} {speed / speeds['native/native']:10.4f}")
+    values = np.array(list(speeds.values()))
     # Issue 11 asks for 3 %: not met. Measured (CI, 4 D box): native/native 0.1732, openfoam/liggghts
     # 0.1703, openfoam/native 0.1682, native/liggghts 0.1755 m/s, largest / smallest = 1.044. Each window
     # speed carries the ripple of the sphere crossing cells (its two halves differ by up to 2 %), so two

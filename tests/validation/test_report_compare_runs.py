@@ -22,92 +22,19 @@ from coupler.case import load_case
 from coupler.cli import main
 from coupler.results import ResultsReader
 from coupler.runner import run_case
+from tests.flume_window import WINDOW, write_window_case
 
 CASES = Path(__file__).resolve().parents[2] / "cases"
-FLUME_TOML = """name = "coarse_flume"
-description = "The gravel flume coarsened for the report test: 0.6 x 0.3 m, 0.03 m cells, 35 mixed clumps."
-
-[domain]
-lower = [0.0, 0.0, 0.0]
-upper = [0.6, 0.3, 0.36]
-cell_size = 0.03
-
-[fluid]
-free_surface = true
-water_depth = 0.24
-initial_velocity = [2.0, 0.0, 0.0]
-
-[turbulence]
-model = "smagorinsky"
-
-[boundaries]
-x_min = { type = "inflow", velocity = 2.0, depth = 0.24 }
-x_max = { type = "outflow" }
-y_min = { type = "no_slip" }
-y_max = { type = "no_slip" }
-z_max = { type = "atmosphere" }
-
-[bed]
-type = "grains"
-grain_diameter = 0.03
-layers = 1
-
-[grains]
-density = 2650.0
-packing_height = 0.03
-fraction_basis = "mass"
-seed = 11
-placement = "random"
-region = { lower = [0.0, 0.0, 0.03], upper = [0.6, 0.3, 0.33] }
-
-[[grains.classes]]
-name = "D40"
-diameter = 0.040
-fraction = 0.2
-
-[[grains.classes]]
-name = "D50"
-diameter = 0.050
-fraction = 0.2
-
-[[grains.classes]]
-name = "D70"
-diameter = 0.070
-fraction = 0.2
-
-[[grains.classes]]
-name = "D90"
-diameter = 0.090
-fraction = 0.2
-
-[[grains.classes]]
-name = "D120"
-diameter = 0.120
-fraction = 0.2
-
-[contact]
-model = "hooke"
-normal_stiffness = 2.0e4
-restitution = 0.3
-friction = 0.6
-
-[time]
-end = 0.3
-cfl = 0.4
-
-[output]
-interval = 0.03
-vtk = false
-fields = ["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]
-"""
+#: The coarse flume window of tests/flume_window.py, 0.3 s, with every field the report reads.
+FLUME = (*WINDOW, "time.end=0.3", "output.interval=0.03", "output.vtk=false",
+         'output.fields=["alpha_water", "velocity", "pressure", "solid_fraction", "nu_t"]')
 
 
 @pytest.fixture(scope="module")
 def flume_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("flume")
-    (folder / "case.toml").write_text(FLUME_TOML)
     out = folder / "run"
-    run_case(load_case(folder / "case.toml"), out)
+    run_case(load_case(write_window_case(folder), overrides=FLUME), out)
     return out
 
 
