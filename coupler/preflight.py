@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from coupler.checks import check_memory
-from coupler.errors import CaseError, ExternalCodeError
+from coupler.errors import CaseError, CouplerError, ExternalCodeError
 
 __all__ = ["preflight", "CHECKS", "MAX_DEM_STEPS"]
 
@@ -29,6 +30,18 @@ def _openfoam(case: Any) -> None:
             f"{case.source_path}: coupling.fluid: OpenFOAM is not installed ({runner.FOAM_BASHRC} or interFoam "
             "missing); install it with `coupler setup` or run the native fluid"
         )
+
+
+def _openfoam_path(out_dir: str | Path) -> None:
+    """The run folder's path reaches OpenFOAM's ``controlDict`` (the exchange address): refuse what
+    cannot be written there as a plain quoted string (a backslash, a newline, a control character)."""
+    from coupler.foam.dictionary import quote
+
+    try:
+        quote(str(Path(out_dir).absolute()))
+    except CouplerError as exc:
+        raise CouplerError(f"--out {str(out_dir)!r}: an OpenFOAM run folder cannot hold a backslash or a control "
+                           f"character (its path is written into OpenFOAM's dictionaries): {exc}") from None
 
 
 def _liggghts(case: Any) -> None:
@@ -65,11 +78,14 @@ def _native_dem(case: Any) -> None:
 CHECKS: dict[str, Callable[[Any], None]] = {"openfoam": _openfoam, "liggghts": _liggghts, "native_dem": _native_dem}
 
 
-def preflight(case: Any) -> None:
-    """Run every cheap check of ``case``'s engines; raise the first refusal (one line)."""
+def preflight(case: Any, out_dir: str | Path | None = None) -> None:
+    """Run every cheap check of ``case``'s engines (and of the run folder ``out_dir`` they will
+    write into); raise the first refusal (one line)."""
     check_memory(case)
     if case.has_fluid and case.coupling.fluid_engine == "openfoam":
         CHECKS["openfoam"](case)
+        if out_dir is not None:
+            _openfoam_path(out_dir)
     if case.has_grains:
         engine = case.coupling.dem_engine
         CHECKS["native_dem" if engine == "native" else engine](case)

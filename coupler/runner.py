@@ -89,7 +89,7 @@ def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, 
     """
     engine = engine_for(case)
     try:
-        preflight(case)
+        preflight(case, out_dir)
     except CaseError as exc:
         raise _naming_file(exc, case) from None
     made = _missing_parents(Path(out_dir))

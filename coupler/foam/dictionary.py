@@ -48,6 +48,7 @@ __all__ = [
     "Quoted",
     "Uniform",
     "format_value",
+    "quote",
     "parse_foam",
     "read_foam_file",
     "write_foam_file",
@@ -539,9 +540,31 @@ def _format_number(x: float | int | np.number[Any], precision: int) -> str:
     return repr(xf) if precision >= 17 else format(xf, f".{precision}g")
 
 
+#: Characters that no quoted string may hold: OpenFOAM keeps a backslash (so ``\\"`` would end the
+#: string and let the rest of it be read as entries: ``#calc``, ``#include``, ``$macros``) and
+#: refuses a newline inside a string.
+_UNQUOTABLE = re.compile(r"[\\\x00-\x1f\x7f]")
+
+
+def quote(text: str) -> str:
+    """``text`` as an OpenFOAM quoted string, ``"`` escaped; a string that cannot be written safely is refused.
+
+    Raises
+    ------
+    CouplerError
+        If ``text`` holds a backslash or a control character (a newline, a tab, ...): OpenFOAM
+        would end the string early (and read the rest as entries or directives) or fail on it.
+    """
+    bad = _UNQUOTABLE.search(text)
+    if bad is not None:
+        raise CouplerError(f"{text!r}: cannot be written into an OpenFOAM dictionary: it holds {bad.group()!r} "
+                           "(no backslash or control character may reach OpenFOAM); choose another name or path")
+    return '"' + text.replace('"', '\\"') + '"'
+
+
 def _format_key(key: str) -> str:
     if isinstance(key, Quoted):
-        return '"' + key.replace('"', '\\"') + '"'
+        return quote(key)
     if not key or not _WORD_OK.match(key):
         raise CouplerError(f"keyword {key!r} is not an OpenFOAM word; wrap it in Quoted(...) for a regex key")
     return key
@@ -587,8 +610,12 @@ def format_value(value: Any, *, binary: bool = False, precision: int = 17, inden
         Indentation level (4 spaces each) for sub-dictionaries inside lists.
     """
     if isinstance(value, Quoted):
-        return ('"' + value.replace('"', '\\"') + '"').encode()
+        return quote(value).encode()
     if isinstance(value, str):
+        # a bare word (from the writer's own code or a template, never a case string): nothing that
+        # ends the entry or opens a block, so that a word can never add entries of its own
+        if not value or not _WORD_OK.match(value):
+            raise CouplerError(f"{value!r} is not an OpenFOAM word; write it as Quoted(...) or a tuple of words")
         return value.encode()
     if isinstance(value, bool | int | float | np.number):
         return _format_number(value, precision).encode()

@@ -69,7 +69,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.errors import CouplerError, ExternalCodeError
-from coupler.foam.dictionary import Quoted
+from coupler.foam.dictionary import Quoted, quote
 
 __all__ = [
     "DEFAULT_FIELDS",
@@ -350,7 +350,7 @@ class FoamExchange:
         def text(value: Any) -> str:
             if isinstance(value, list):
                 return "(" + " ".join(text(v) for v in value) + ")"
-            return f'"{value}"' if isinstance(value, Quoted) else str(value)
+            return quote(value) if isinstance(value, Quoted) else str(value)
 
         body = [f"        {key} {text(value)};" for key, value in self.function_object(plugin, peer_pid).items()]
         return f"    {name}\n    {{\n" + "\n".join(body) + "\n    }\n"
