@@ -76,7 +76,7 @@ from coupler.foam.case_writer import FoamCase, write_coupling, write_foam_case
 from coupler.foam.dictionary import read_foam_file, write_foam_file
 from coupler.foam.exchange import FoamExchange, FoamGeometry, FoamState
 from coupler.foam.run import prepare_mesh
-from coupler.foam.runner import foam_environment, mpirun_prefix, run_foam_program
+from coupler.foam.runner import end_with_parent, foam_environment, mpirun_prefix, run_foam_program
 
 __all__ = ["DEFAULT_TIMEOUT", "LATTICE_TOLERANCE", "FoamParticipant", "box_lattice"]
 
@@ -266,11 +266,13 @@ class FoamParticipant(FluidParticipant):
             raise CouplerError(f"{self.foam_case.solver}: OpenFOAM solver not found; run 'coupler setup'")
         cmd = [exe, "-case", str(case_dir)]
         if self.ranks > 1:
-            cmd = [*mpirun_prefix(self.ranks, env), *cmd, "-parallel"]
+            # the exchange's tcp transport listens in this namespace: no network namespace of its own then
+            isolate = self.case is None or self.case.coupling.transport != "tcp"
+            cmd = [*mpirun_prefix(self.ranks, env, isolate=isolate), *cmd, "-parallel"]
         self.log_path = case_dir / f"log.{self.foam_case.solver}"
         with open(self.log_path, "ab") as log:
             self._process = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=case_dir,
-                                             start_new_session=True)
+                                             start_new_session=True, preexec_fn=end_with_parent())
         self._exchange.attach(self._process, self.log_path)
         try:
             self.geometry = self._exchange.accept()

@@ -10,11 +10,14 @@ case (``decomposePar``) and start ``mpirun -np N <solver> -parallel`` (with
 
 from __future__ import annotations
 
+import ctypes
 import os
 import re
+import shlex
 import shutil
+import signal
 import subprocess
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 from pathlib import Path
 
@@ -25,6 +28,7 @@ __all__ = [
     "fatal_error_message",
     "foam_environment",
     "have_openfoam",
+    "end_with_parent",
     "mpirun_prefix",
     "run_foam_program",
     "run_solver",
@@ -86,13 +90,76 @@ def fatal_error_message(log_text: str) -> str | None:
     return re.sub(r"\s+", " ", text).strip() or "FOAM FATAL ERROR (no message)"
 
 
-def mpirun_prefix(ranks: int, env: dict[str, str] | None = None) -> list[str]:
+#: prctl option that asks the kernel for a signal when the parent process ends (Linux).
+_PR_SET_PDEATHSIG = 1
+
+
+def end_with_parent(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
+    """A ``preexec_fn`` that makes an OpenFOAM child end when coupler ends, however it ends.
+
+    The child (``interFoam``, or ``mpirun``, which passes SIGTERM on to its ranks) gets ``sig``
+    from the kernel when coupler dies, SIGKILL included (``prctl(PR_SET_PDEATHSIG)``); a coupler
+    that died between the fork and the ``prctl`` is noticed by the parent pid. Survives the
+    ``unshare``/``sh`` ``exec`` of the network namespace. None where there is no ``prctl``.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        prctl = libc.prctl
+    except (OSError, AttributeError):  # not Linux: the exchange's peer watch and the finalizer remain
+        return None
+    parent = os.getpid()
+
+    def arm() -> None:
+        prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:
+            os.kill(os.getpid(), sig)
+
+    return arm
+
+
+@lru_cache(maxsize=1)
+def _network_namespace() -> tuple[tuple[str, ...], bool]:
+    """(command prefix, maps to root) that starts a program in a network namespace of its own with
+    only the loopback interface up, or ((), False) where this machine does not allow one.
+
+    ``unshare --net`` (root) or ``unshare --map-root-user --net`` (an unprivileged user namespace),
+    probed once by bringing ``lo`` up in a throw-away namespace.
+    """
+    if os.environ.get("COUPLER_MPI_NETNS", "1") == "0":
+        return (), False
+    unshare = shutil.which("unshare")
+    ip = shutil.which("ip") or shutil.which("ip", path="/usr/sbin:/sbin")
+    if unshare is None or ip is None:
+        return (), False
+    root = hasattr(os, "geteuid") and os.geteuid() == 0
+    for flags in ((["--net"], False),) * root + ((["--map-root-user", "--net"], True),):
+        try:
+            probe = subprocess.run([unshare, *flags[0], ip, "link", "set", "lo", "up"], capture_output=True,
+                                   timeout=10, check=False)
+        except (OSError, subprocess.SubprocessError):
+            continue
+        if probe.returncode == 0:
+            # sh brings lo up, then execs the program (its pid stays the one Popen knows)
+            script = f"{shlex.quote(ip)} link set lo up && exec \"$0\" \"$@\""
+            return (unshare, *flags[0], "sh", "-c", script), flags[1]
+    return (), False
+
+
+def mpirun_prefix(ranks: int, env: dict[str, str] | None = None, isolate: bool = True) -> list[str]:
     """``mpirun -np N`` and its options for OpenFOAM's ranks on this host.
 
-    The ranks talk over shared memory (``btl self,vader``) and MPI's own wiring (``oob``) stays
-    on the loopback interface, so a single-host run needs no network and opens no port outside
-    the machine. For ranks on several hosts set ``COUPLER_MPI_INTERFACE`` to the interface the
-    hosts share (e.g. ``eth0``: TCP joins the byte transfer layers, both layers use it) and
+    The ranks talk over shared memory (``btl self,vader``) and MPI's own wiring (``oob``) uses
+    the loopback interface. Open MPI's ``oob`` listener binds the wildcard address whatever
+    ``oob_tcp_if_include`` says (``0.0.0.0`` and ``[::]``), so a single-host run starts
+    ``mpirun`` in a network namespace of its own that holds only ``lo`` (``unshare --net``, or
+    ``--map-root-user --net`` for a user without the privilege): no port of OpenFOAM's or MPI's
+    is open in the machine's namespace at all (``ss`` shows none). The exchange's unix socket and
+    folder are paths and cross the namespace; its ``tcp`` transport does not (``isolate=False``).
+    ``COUPLER_MPI_NETNS=0`` turns the namespace off; where the machine allows none, the wildcard
+    listeners remain (loopback is still the only interface MPI talks over).
+
+    For ranks on several hosts set ``COUPLER_MPI_INTERFACE`` to the interface the hosts share
+    (e.g. ``eth0``: TCP joins the byte transfer layers, both layers use it, no namespace) and
     ``COUPLER_MPI_HOSTFILE`` to an Open MPI hostfile; the exchange then needs a transport every
     rank reaches (``file`` through a shared folder, without shared memory).
     No core binding (the ranks may share cores with other work) and ranks yield while waiting.
@@ -115,11 +182,14 @@ def mpirun_prefix(ranks: int, env: dict[str, str] | None = None) -> list[str]:
     hostfile = os.environ.get("COUPLER_MPI_HOSTFILE")
     if hostfile:
         mpi += ["--hostfile", hostfile]
-    if hasattr(os, "geteuid") and os.geteuid() == 0:
+    namespace, mapped_root = (), False
+    if isolate and interface == "lo" and not hostfile:
+        namespace, mapped_root = _network_namespace()
+    if mapped_root or (hasattr(os, "geteuid") and os.geteuid() == 0):
         mpi.append("--allow-run-as-root")
     if ranks > (os.cpu_count() or 1):
         mpi.append("--oversubscribe")
-    return mpi
+    return [*namespace, *mpi]
 
 
 def run_foam_program(
@@ -166,7 +236,7 @@ def run_foam_program(
     with open(log, "wb") as fh:
         try:
             proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=case,
-                                  timeout=timeout, check=False)
+                                  timeout=timeout, check=False, preexec_fn=end_with_parent())
         except subprocess.TimeoutExpired:
             raise ExternalCodeError(f"{program}: no end after {timeout:g} s in {case} (log: {log})") from None
     text = log.read_text(errors="replace")

@@ -96,8 +96,13 @@ def test_mpi_stays_on_the_loopback_unless_told(monkeypatch: pytest.MonkeyPatch) 
     require(shutil.which("mpirun", path=env["PATH"]) is not None, "mpirun (Debian package openmpi-bin)")
     monkeypatch.delenv("COUPLER_MPI_INTERFACE", raising=False)
     local = mpirun_prefix(2, env)
-    assert local[1:3] == ["-np", "2"]
+    start = next(k for k, item in enumerate(local) if item.endswith("/mpirun"))
+    assert local[start + 1:start + 3] == ["-np", "2"]
     assert "self,vader" in local and local[local.index("oob_tcp_if_include") + 1] == "lo"
+    # in a network namespace of its own where the machine allows one (tests/integration/test_foam_loopback.py)
+    assert start == 0 or local[0].endswith("/unshare")
+    assert mpirun_prefix(2, env, isolate=False)[0].endswith("/mpirun")
     monkeypatch.setenv("COUPLER_MPI_INTERFACE", "eth0")
     multi = mpirun_prefix(2, env)
+    assert multi[0].endswith("/mpirun"), "several hosts: no namespace"
     assert "self,vader,tcp" in multi and multi[multi.index("btl_tcp_if_include") + 1] == "eth0"
