@@ -33,11 +33,14 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
+import functools
 import os
+import re
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -54,6 +57,7 @@ __all__ = [
     "write_rectilinear_vtr",
     "PvdSeries",
     "BODY_SERIES",
+    "abandoned_files",
     "close_open_writers",
     "repair_results",
     "opens_plainly",
@@ -76,6 +80,51 @@ BODY_SERIES = {
 VECTOR_FIELDS = ("velocity", "vorticity")
 #: Writers whose file is open: closed by :func:`close_open_writers` when a run stops on an error or a signal.
 _OPEN_WRITERS: weakref.WeakSet[ResultsWriter] = weakref.WeakSet()
+#: h5py files that a failed write (a full disk) left unclosable: kept referenced and never closed,
+#: since HDF5 would try to write its metadata again (messages on stderr, a crash at exit); the
+#: frames flushed before stay on disk, ``coupler repair`` clears the open flag.
+_ABANDONED: list[h5py.File] = []
+
+
+def abandoned_files() -> int:
+    """How many results files a failed write left open (``python -m coupler`` then exits at once)."""
+    return len(_ABANDONED)
+
+
+def _write_failure(exc: BaseException, path: Path, frames: int) -> OSError | None:
+    """The OSError behind an HDF5 write failure (HDF5 names the errno in its message), or None."""
+    code = exc.errno if isinstance(exc, OSError) and exc.errno else None
+    if code is None:
+        found = re.search(r"errno = (\d+)", str(exc))
+        code = int(found.group(1)) if found else None
+    if code is None or code == 0:
+        return None
+    return OSError(code, f"{os.strerror(code)} (the {frames} frames flushed before are kept; "
+                         f"`coupler repair {path.parent}` makes the file open with plain h5py)", str(path))
+
+
+def _guarded(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A write that fails for want of disk space (or any errno) raises one OSError naming the file
+    and abandons the file (:data:`_ABANDONED`) instead of leaving HDF5 to fail again on close."""
+
+    @functools.wraps(method)
+    def wrapper(self: ResultsWriter, *args: Any, **kwargs: Any) -> Any:
+        if getattr(self, "_failure", None) is not None:
+            raise self._failure
+        try:
+            return method(self, *args, **kwargs)
+        except (OSError, RuntimeError) as exc:
+            frames = max(getattr(self, "frames", 0), getattr(self, "fluid_frames", 0))
+            failure = _write_failure(exc, self.path, frames)
+            if failure is None:
+                raise
+            self._failure = failure
+            _OPEN_WRITERS.discard(self)
+            if getattr(self, "_file", None) is not None:
+                _ABANDONED.append(self._file)
+            raise failure from None
+
+    return wrapper
 
 
 @dataclass(frozen=True)
@@ -142,6 +191,7 @@ class ResultsWriter:
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(f"{self.path} exists; results are never overwritten")
+        self._failure: OSError | None = None
         self._file = h5py.File(self.path, "w", libver="latest")
         f = self._file
         f.attrs["backend"] = backend
@@ -258,6 +308,7 @@ class ResultsWriter:
         return self
 
     # -- frames ------------------------------------------------------------------------
+    @_guarded
     def write_frame(
         self,
         time: float,
@@ -317,6 +368,7 @@ class ResultsWriter:
         f.flush()
         self.frames = k + 1
 
+    @_guarded
     def write_fluid(self, time: float, fields: Mapping[str, npt.ArrayLike]) -> None:
         """Append one fluid snapshot (cell-centred arrays, vectors with a last axis of 3)."""
         raise_pending()
@@ -338,6 +390,7 @@ class ResultsWriter:
         self._file.flush()
         self.fluid_frames = k + 1
 
+    @_guarded
     def mark_exit(self, bodies: npt.ArrayLike, time: float) -> None:
         """Record that ``bodies`` left the domain at ``time`` (first exit only)."""
         ds = self._file["bodies/exit_time"]
@@ -349,9 +402,10 @@ class ResultsWriter:
         self._file.flush()
 
     def close(self) -> None:
-        """Flush and close; after this the file opens with plain ``h5py.File(path, "r")``."""
+        """Flush and close; after this the file opens with plain ``h5py.File(path, "r")``
+        (a file a failed write abandoned stays as it is: ``coupler repair``)."""
         _OPEN_WRITERS.discard(self)
-        if self._file.id.valid:
+        if getattr(self, "_failure", None) is None and self._file.id.valid:
             try:
                 self._file.flush()
             finally:

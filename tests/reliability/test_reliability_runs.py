@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -248,3 +249,67 @@ def test_nan_in_fluid_state_ends_the_run(work: Path, capsys, monkeypatch) -> Non
     with h5py.File(work / "runs/fnan/results.h5", "r") as f:
         assert f["fluid/time"].shape == (3,)
     assert not (work / "runs/fnan/summary.json").exists()
+
+
+def _mount_namespace() -> list[str]:
+    """``unshare`` arguments for a private mount namespace (root, or an unprivileged user namespace)."""
+    unshare = shutil.which("unshare")
+    if unshare is not None:
+        for flags in (["--mount"], ["--map-root-user", "--mount"]):
+            probe = subprocess.run([unshare, *flags, "sh", "-c", "mount -t tmpfs -o size=64k tmpfs /mnt"],
+                                   capture_output=True, timeout=30, check=False)
+            if probe.returncode == 0:
+                return [unshare, *flags]
+    pytest.skip("no private mount namespace here (test_full_disk_is_one_line_and_keeps_the_frames covers ENOSPC)")
+
+
+def _outside(work: Path, made: tuple[str, ...]) -> dict[str, tuple[int, int, int]]:
+    return {k: v for k, v in listing(work).items() if k.split("/")[0] not in made}
+
+
+def _in_small_tmpfs(work: Path, options: str, script: str) -> subprocess.CompletedProcess[str]:
+    """Run ``script`` (sh) in ``work`` with a tmpfs of ``options`` mounted on ``work/disk``, in a mount
+    namespace of its own (nothing outside it sees the mount, which goes with the script)."""
+    (work / "disk").mkdir()
+    mount = f"mount -t tmpfs -o {options} tmpfs disk"
+    return subprocess.run([*_mount_namespace(), "sh", "-c", f"{mount} && {script}"], cwd=work,
+                          env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, timeout=240)
+
+
+def test_a_really_full_disk_is_one_line_and_repair_keeps_the_frames(work: Path) -> None:
+    """A 400 kB tmpfs fills during a coarse native dam break (150 kB of fluid fields a frame): one
+    line naming the file and ENOSPC, exit 2, no HDF5 noise or crash at exit, every frame flushed
+    before kept; plain h5py opens the file after ``coupler repair``."""
+    before = listing(work)
+    (work / "logs").mkdir()
+    run = (f"{sys.executable} -m coupler run {DAM} --out disk/run --set domain.cell_size=0.005 --set time.end=0.02 "
+           "--set output.interval=0.001 --set output.vtk=false 2> logs/err.txt; echo $? > logs/code.txt; "
+           f"{sys.executable} -m coupler repair disk/run > logs/repair.txt 2>&1; cp -a disk/run kept")
+    done = _in_small_tmpfs(work, "size=400k", run)
+    assert done.returncode == 0, done.stderr
+    err = (work / "logs/err.txt").read_text()
+    assert (work / "logs/code.txt").read_text().strip() == "2", err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert "disk/run/results.h5: No space left on device" in err and "coupler repair disk/run" in err
+    frames = int(err.split("(the ", 1)[1].split()[0])
+    assert frames >= 1 and f"repaired; {frames} frames" in (work / "logs/repair.txt").read_text()
+    with h5py.File(work / "kept/results.h5", "r") as f:  # plain h5py
+        times = f["fluid/time"][...]
+        assert len(times) == frames and np.all(np.diff(times) > 0)
+        assert np.isfinite(f["fluid/pressure"][...]).all()
+    assert _outside(work, ("disk", "kept", "logs")) == before
+
+
+def test_a_read_only_out_folder_is_one_line(work: Path) -> None:
+    """--out on a read-only file system (a mount, so that root, who ignores permissions, meets it too)."""
+    before = listing(work)
+    (work / "logs").mkdir()
+    command = f"{sys.executable} -m coupler run {PAIR} --out disk/run"
+    run = f"{command} {' '.join(TINY)} 2> logs/err.txt; echo $? > logs/code.txt"
+    done = _in_small_tmpfs(work, "ro,size=64k", run)
+    assert done.returncode == 0, done.stderr
+    err = (work / "logs/err.txt").read_text()
+    assert (work / "logs/code.txt").read_text().strip() == "2", err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert "disk/run" in err and "Read-only file system" in err
+    assert _outside(work, ("disk", "logs")) == before
