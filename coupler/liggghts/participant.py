@@ -78,7 +78,7 @@ class LiggghtsParticipant(DemParticipant):
     engine = "liggghts"
 
     def __init__(self, work_dir: str | Path, *, timeout: float | None = None) -> None:
-        self.work_dir = Path(work_dir)
+        self.work_dir = Path(work_dir).absolute()  # the worker runs in its own folder: no relative paths
         self._timeout_arg = timeout
         self._worker: LiggghtsWorker | None = None
         self._shared: SharedBodies | None = None

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 import subprocess
 import sys
 
@@ -64,10 +65,11 @@ def _require_native():
 def test_cli_external_dem_run_writes_the_results_layout(tmp_path):
     require_liggghts()
     out = tmp_path / "run"
+    # a relative --out, as users type it (the LIGGGHTS worker runs in a folder of its own)
     result = subprocess.run(
-        [sys.executable, "-m", "coupler", "run", str(CASES / "collision_pair.toml"), "--out", str(out),
+        [sys.executable, "-m", "coupler", "run", str(CASES / "collision_pair.toml"), "--out", "run",
          "--set", "coupling.backend=external", "--set", "output.interval=0.002"],
-        capture_output=True, text=True, cwd=REPO, timeout=120,
+        capture_output=True, text=True, cwd=tmp_path, timeout=120, env=dict(os.environ, PYTHONPATH=str(REPO)),
     )
     assert result.returncode == 0, result.stderr
     with ResultsReader(out / "results.h5") as r:
