@@ -230,6 +230,24 @@ BAD_INPUTS = [
         keep=("proj/case.toml",)),
     Bad("grains-no-grains", ["grains", DAM], ("grains", "no grains")),
     Bad("repair-no-results", ["repair", "done"], ("done/results.h5", "no results file"), prepare=_repairable),
+    Bad("run-without-case-or-out", ["run"], ("give a case file and --out RUN_DIR",)),
+    Bad("resume-with-a-case", ["run", PAIR, "--resume", "done"], ("--resume RUN_DIR takes no case file",),
+        prepare=_repairable),
+    Bad("resume-not-a-run", ["run", "--resume", "done"], ("done", "not a run folder (no case.toml)"),
+        prepare=_repairable),
+    # ------------------------------------------------------------ run-time refusals of placement and writers
+    Bad("region-smaller-than-a-grain", run(POUR, "runs/region", "grains.region={lower=[0.0, 0.0, 0.0], "
+                                                               "upper=[0.01, 0.01, 0.01]}", "time.end=0.001",
+                                           "output.interval=0.001"),
+        ("grains.region", "does not fit the region"), out="runs/region"),
+    Bad("too-many-grains-for-region", run(POUR, "runs/many", "grains.count=3000", "time.end=0.001",
+                                          "output.interval=0.001"),
+        ("grains.count", "could not place 3000 grains", "enlarge grains.region"), out="runs/many"),
+    Bad("initial-run-with-count", validate(POUR, 'grains.initial={run="old"}'),
+        ("grains", "grains.initial takes the grains of an earlier run")),
+    Bad("restitution-above-one", validate(PAIR, "contact.restitution=1.5"), ("contact.restitution", "<= 1")),
+    Bad("friction-negative", validate(PAIR, "contact.friction=-0.1"), ("contact.friction", ">= 0")),
+    Bad("engine-unknown", validate(DAM, 'coupling.fluid="foo"'), ("coupling.fluid", "'native' or 'openfoam'")),
 ]
 
 
