@@ -101,6 +101,9 @@ def end_with_parent(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
     from the kernel when coupler dies, SIGKILL included (``prctl(PR_SET_PDEATHSIG)``); a coupler
     that died between the fork and the ``prctl`` is noticed by the parent pid. Survives the
     ``unshare``/``sh`` ``exec`` of the network namespace. None where there is no ``prctl``.
+    The kernel sends the signal when the *thread* that started the child ends: start a
+    long-lived child (the solver) from a thread that lives as long as the run (coupler uses
+    the main thread).
     """
     try:
         libc = ctypes.CDLL(None, use_errno=True)
