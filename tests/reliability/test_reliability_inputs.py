@@ -78,6 +78,25 @@ def _repairable(work: Path) -> None:
     (work / "done").mkdir()
 
 
+def _run_without_checkpoint(work: Path) -> None:
+    folder = work / "stopped"
+    folder.mkdir()
+    (folder / MARKER).write_text("{}\n")
+    (folder / "case.toml").write_text((work / PAIR).read_text())
+
+
+def _run_without_grains(work: Path) -> None:
+    from coupler.results import ResultsWriter
+
+    (work / "fluidrun").mkdir()
+    ResultsWriter(work / "fluidrun" / "results.h5", backend="native", case_toml="").close()
+
+
+def _unreadable_run(work: Path) -> None:
+    (work / "brokenrun").mkdir()
+    (work / "brokenrun" / "results.h5").write_text("not HDF5")
+
+
 _LOCKS: list[RunLock] = []
 
 BAD_INPUTS = [
@@ -248,6 +267,17 @@ BAD_INPUTS = [
     Bad("restitution-above-one", validate(PAIR, "contact.restitution=1.5"), ("contact.restitution", "<= 1")),
     Bad("friction-negative", validate(PAIR, "contact.friction=-0.1"), ("contact.friction", ">= 0")),
     Bad("engine-unknown", validate(DAM, 'coupling.fluid="foo"'), ("coupling.fluid", "'native' or 'openfoam'")),
+    Bad("resume-without-checkpoint", ["run", "--resume", "stopped"], ("stopped/checkpoints", "no complete checkpoint"),
+        prepare=_run_without_checkpoint, keep=("stopped/case.toml",)),
+    Bad("initial-run-missing", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
+        ("grains.initial.run", "does not exist"), edit=(POUR, "count = 1000", 'initial = { run = "../norun" }'),
+        out="runs/init"),
+    Bad("initial-run-without-grains", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
+        ("grains.initial.run", "holds no grain frames"), prepare=_run_without_grains, out="runs/init",
+        edit=(POUR, "count = 1000", 'initial = { run = "../fluidrun" }')),
+    Bad("initial-run-unreadable", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
+        ("grains.initial.run", "cannot read"), edit=(POUR, "count = 1000", 'initial = { run = "../brokenrun" }'),
+        prepare=_unreadable_run, out="runs/init"),
 ]
 
 
