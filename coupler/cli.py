@@ -111,11 +111,14 @@ def build_parser() -> argparse.ArgumentParser:
 def _validate(args: argparse.Namespace) -> int:
     from coupler.case import load_case
     from coupler.checks import estimate_memory, format_bytes, memory_limit
+    from coupler.placement import initial_run_results
 
     failures = 0
     for path in args.cases:
         try:
             case = load_case(path, args.overrides)
+            if case.grains is not None and case.grains.initial is not None:
+                initial_run_results(case)  # the earlier run the grains come from must be there
         except CouplerError as exc:
             print(f"coupler: error: {_one_line(exc)}", file=sys.stderr)
             failures += 1

@@ -22,6 +22,7 @@ from coupler.grains import Grain, grain_templates
 __all__ = [
     "InitialBodies",
     "initial_bodies",
+    "initial_run_results",
     "fixed_bed_spheres",
     "bed_top",
     "class_counts",
@@ -218,7 +219,14 @@ def initial_bodies(case: Case) -> InitialBodies:
 WALL_OVERLAP_TOLERANCE = 0.01
 
 
-def _run_results(case: Case) -> Path:
+def initial_run_results(case: Case) -> Path:
+    """The ``results.h5`` that ``grains.initial.run`` names (relative to the case file's folder).
+
+    Raises
+    ------
+    CaseError
+        If it does not exist (``coupler validate`` checks this too).
+    """
     spec = case.grains.initial
     path = Path(spec.run).expanduser()
     if not path.is_absolute():
@@ -244,7 +252,7 @@ def _from_run(case: Case, templates: list) -> InitialBodies:
     from coupler.results import ResultsReader
 
     spec = case.grains.initial
-    path = _run_results(case)
+    path = initial_run_results(case)
     key = "grains.initial"
     try:
         with ResultsReader(path) as r:

@@ -272,6 +272,8 @@ BAD_INPUTS = [
     Bad("initial-run-missing", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run", "does not exist"), edit=(POUR, "count = 1000", 'initial = { run = "../norun" }'),
         out="runs/init"),
+    Bad("initial-run-missing-validate", validate(BAD), ("grains.initial.run", "does not exist"),
+        edit=(POUR, "count = 1000", 'initial = { run = "../norun" }')),
     Bad("initial-run-without-grains", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run", "holds no grain frames"), prepare=_run_without_grains, out="runs/init",
         edit=(POUR, "count = 1000", 'initial = { run = "../fluidrun" }')),
