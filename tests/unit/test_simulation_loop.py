@@ -269,3 +269,59 @@ def test_solid_fraction_on_a_collocated_lattice_equals_the_native_cell_centres()
         m.update(dem.read("sphere_position") + np.array([0.0013, -0.0007, 0.0021]))
     assert np.abs(native.alpha["ccc"] - external.alpha["cell"]).max() <= 1e-12
     assert native.alpha["ccc"].sum() > 0.0
+
+
+class NanFluid(FakeFluid):
+    """A fluid engine whose velocity turns NaN after ``t_bad`` (as a blown-up OpenFOAM would send it)."""
+
+    def __init__(self, t_bad: float) -> None:
+        super().__init__()
+        self.t_bad = t_bad
+
+    def read(self, name):
+        values = super().read(name)
+        if name == "cell_velocity" and self.time > self.t_bad:
+            values = values.copy()
+            values[1, 2, 3, 0] = np.nan
+        return values
+
+
+class InfDem(FakeDem):
+    """A DEM engine whose positions turn inf after ``t_bad`` (as LIGGGHTS's would after a blow-up)."""
+
+    def __init__(self, t_bad: float) -> None:
+        super().__init__()
+        self.t_bad = t_bad
+
+    def read(self, name):
+        values = super().read(name)
+        if name == "position" and self.time > self.t_bad:
+            values = values.copy()
+            values[0, 2] = np.inf
+        return values
+
+
+@pytest.mark.parametrize("bad", ["fluid", "dem"])
+def test_non_finite_state_of_any_engine_ends_the_run_and_keeps_the_frames(tmp_path, bad):
+    """Whatever the engine, one line naming the quantity and the time: a fluid state by the loop's
+    check at output times (with the step), a grain position already by the coupled step (the
+    solid map turns it into a non-finite fluid force); the frames before stay in results.h5 and
+    no summary says ok."""
+    from coupler.errors import CouplerError
+
+    case = loads_case(CASE.format(time=""))
+    fluid = NanFluid(0.004) if bad == "fluid" else FakeFluid()
+    dem = InfDem(0.004) if bad == "dem" else FakeDem()
+    with pytest.raises(CouplerError) as info:
+        Simulation(case, tmp_path, fluid=fluid, dem=dem, progress=False).run()
+    message = str(info.value)
+    assert "\n" not in message
+    if bad == "fluid":
+        assert message.startswith("non-finite fluid velocity at t = 0.005 s (step ")
+    else:  # inf after 0.004 s: the first step past it
+        assert message.startswith("coupled run: the fluid force became NaN/inf at t = 0.00")
+        assert "2 frames up to the failure" in message
+    with h5py.File(tmp_path / "results.h5", "r") as f:  # closed on the way out: plain h5py
+        np.testing.assert_allclose(f["time"][...], [0.0, 0.0025], rtol=0, atol=1e-15)
+        assert np.isfinite(f["bodies/position"][...]).all()
+    assert not (tmp_path / "summary.json").exists()
