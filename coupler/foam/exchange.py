@@ -59,6 +59,7 @@ import signal
 import socket
 import struct
 import subprocess
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -514,18 +515,25 @@ class FoamExchange:
                 if self.transport == "tcp":
                     conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 rank = _Rank(rank=-1, n_cells=0, cells=np.zeros(0, np.int64), pid=0, sock=conn)
+                why = ""
                 try:
                     mtype, meta, data = self._receive_message(rank, "HELLO")
                     r = int(meta.get("rank", "-1"))
-                    genuine = (mtype == HELLO and secrets.compare_digest(meta.get("token", ""), self.token)
-                               and 0 <= r < self.n_ranks and r not in hellos)
+                    if mtype != HELLO:
+                        why = f"its first message is not a HELLO (type {mtype})"
+                    elif not secrets.compare_digest(meta.get("token", ""), self.token):
+                        why = "its HELLO does not carry this run's token"
+                    elif not 0 <= r < self.n_ranks or r in hellos:
+                        why = f"its HELLO names rank {r}, not an expected one"
                 except (ExternalCodeError, ValueError, UnicodeDecodeError):
                     self._check_process()
-                    genuine = False
-                if not genuine:
-                    # not OpenFOAM (no token, a garbled or a repeated HELLO): drop it, wait on
+                    why = "its message is garbled or truncated"
+                if why:
+                    # not OpenFOAM: one line, drop it, wait on for the real ranks
                     conn.close()
                     self.rejected += 1
+                    print(f"coupler: warning: dropped a connection to the exchange {self.address}: {why}",
+                          file=sys.stderr)
                     continue
                 rank.rank = r
                 hellos[rank.rank] = (rank, meta, data)

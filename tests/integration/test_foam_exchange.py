@@ -293,7 +293,7 @@ def test_two_ranks_one_connection_each_with_the_cell_mapping(plugin: Path, tmp_p
     assert steps == 3
 
 
-def test_a_connection_without_the_token_is_dropped(plugin: Path, tmp_path: Path) -> None:
+def test_a_connection_without_the_token_is_dropped(plugin: Path, tmp_path: Path, capfd) -> None:
     """Another local process connecting first (garbage, then a HELLO without the token) cannot take
     OpenFOAM's place: both are dropped, OpenFOAM's connection is accepted and the run works."""
     import socket
@@ -314,6 +314,9 @@ def test_a_connection_without_the_token_is_dropped(plugin: Path, tmp_path: Path)
             ex.attach(proc, log)
             geo = ex.accept()
             assert geo.n_cells == 216 and ex.rejected == 2
+            dropped = [line for line in capfd.readouterr().err.splitlines() if "dropped a connection" in line]
+            assert len(dropped) == 2, dropped  # one line each: the garbage, the HELLO without the token
+            assert "garbled" in dropped[0] and "token" in dropped[1], dropped
             alpha, us = np.zeros(geo.n_cells), np.zeros((geo.n_cells, 3))
             steps = 0
             ex.send_solid(alpha, us)
