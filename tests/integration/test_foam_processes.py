@@ -15,6 +15,7 @@ A run takes about 10 s to its first frame on this machine (mesh, decomposition, 
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import os
 import re
@@ -25,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+import h5py
 import pytest
 from conftest import REPO, require, require_openfoam
 
@@ -169,3 +171,70 @@ def test_openfoam_is_loopback_only_and_ends_with_a_killed_coupler(tmp_path: Path
         for p in tree:
             if _running(p) and _name(p) in ("interFoam", "mpirun", "sh", "unshare"):
                 os.kill(p, signal.SIGKILL)
+
+
+def _worker_pids(tree: set[int]) -> set[int]:
+    """The LIGGGHTS worker: the Python child of coupler that has libliggghts mapped."""
+    found = set()
+    for pid in tree:
+        try:
+            if "libliggghts" in Path(f"/proc/{pid}/maps").read_text():
+                found.add(pid)
+        except OSError:
+            continue
+    return found
+
+
+@pytest.mark.parametrize("stopped", ["interFoam", "liggghts-worker"])
+def test_a_stopped_engine_is_reported_within_the_timeout(tmp_path: Path, stopped: str) -> None:
+    """SIGSTOP of interFoam, or of the LIGGGHTS worker, mid-run through the CLI: coupler ends within
+    ``coupling.timeout`` (plus the time to notice) with exit 3 and one line, not a hang."""
+    require_openfoam()
+    if stopped == "liggghts-worker":
+        from conftest import require_liggghts
+
+        require_liggghts()
+    timeout = 8.0
+    (tmp_path / "case.toml").write_text(FLUID + GRAINS)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "coupler", "run", "case.toml", "--out", str(out), "--set",
+           'coupling.fluid="openfoam"', "--set", f"coupling.timeout={timeout}"]
+    if stopped == "liggghts-worker":
+        cmd += ["--set", 'coupling.dem="liggghts"']
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(REPO)), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    victims: set[int] = set()
+    tree: set[int] = set()
+    try:
+        deadline = time.monotonic() + 180.0
+        while time.monotonic() < deadline and proc.poll() is None:
+            tree = _descendants(proc.pid)
+            victims = ({p for p in tree if _name(p) == "interFoam"} if stopped == "interFoam" else _worker_pids(tree))
+            if _started(out, True) and victims:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None and victims, proc.communicate()
+        for p in victims:
+            os.kill(p, signal.SIGSTOP)
+        stopped_at = time.monotonic()
+        _, err = proc.communicate(timeout=timeout + 60.0)
+        waited = time.monotonic() - stopped_at
+        lines = [line for line in err.splitlines() if line.strip()]
+        print(f"\n{stopped} stopped: exit {proc.returncode} after {waited:.1f} s: {lines}")
+        assert proc.returncode == 3, err
+        assert len(lines) == 1 and "Traceback" not in err, err
+        assert waited <= timeout + 30.0, waited
+        with h5py.File(out / "results.h5", "r") as f:  # the frames before the stop are kept
+            assert f["time"].shape[0] >= 1
+    finally:
+        for p in victims:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p, signal.SIGCONT)
+        if proc.poll() is None:
+            tree |= _descendants(proc.pid)
+            proc.kill()
+            proc.communicate(timeout=30)
+        for p in tree | victims:
+            if _running(p):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(p, signal.SIGKILL)
