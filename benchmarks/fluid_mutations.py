@@ -57,14 +57,14 @@ MUTATIONS = (
         "coupler/native/turbulence.py",
         "length = self.constant * self.filter_width(grid)",
         "length = 2.0 * self.constant * self.filter_width(grid)",
-        ("tests/unit/test_fluid_oracles.py",),
+        ("tests/unit/test_fluid_oracles.py", "tests/validation/test_fluid_isotropic_decay.py"),
     ),
     Mutation(
         "smagorinsky_half",
         "coupler/native/turbulence.py",
         "length = self.constant * self.filter_width(grid)",
         "length = 0.5 * self.constant * self.filter_width(grid)",
-        ("tests/unit/test_fluid_oracles.py",),
+        ("tests/unit/test_fluid_oracles.py", "tests/validation/test_fluid_isotropic_decay.py"),
     ),
     Mutation(
         "surface_tension_unsmoothed_curvature",
