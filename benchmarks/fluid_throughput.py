@@ -22,6 +22,8 @@ is the environment's (``NUMBA_THREADING_LAYER``; printed in the table).
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
 import tempfile
 import time
@@ -97,7 +99,22 @@ def front_error(results: Path) -> tuple[float, int]:
     return float(np.mean(errors)), int(check.sum())
 
 
+def foam_log_work(log: Path) -> dict:
+    """interFoam's pressure work from its log: p_rgh solves, GAMG iterations, last final residual, ExecutionTime."""
+    text = log.read_text(errors="replace")
+    solves = re.findall(r"Solving for p_rgh, Initial residual = \S+, Final residual = (\S+), No Iterations (\d+)", text)
+    times = re.findall(r"ExecutionTime = ([0-9.eE+-]+) s", text)
+    return {"pressure_solves": len(solves), "pressure_iterations": sum(int(n) for _, n in solves),
+            "pressure_residual_last": float(solves[-1][0].rstrip(",")) if solves else float("nan"),
+            "execution_time": float(times[-1]) if times else float("nan")}
+
+
 def run(backend: str, n: int, width: int, end_T: float, ranks: int, root: Path) -> dict:
+    """One run; ``wall`` is timed the same way for both solvers: run_case from start to end, setup included.
+
+    ``loop`` is each solver's own time stepping (native: the time loop; interFoam: its ExecutionTime,
+    without process start, decomposePar and reconstructPar).
+    """
     case = loads_case(case_text(n, width, end_T, backend, ranks), source=f"<benchmark {backend}>")
     out = root / f"{backend}_{ranks}"
     started = time.perf_counter()
@@ -107,16 +124,17 @@ def run(backend: str, n: int, width: int, end_T: float, ranks: int, root: Path) 
     wall = time.perf_counter() - started
     cells = summary["cells"]
     steps = summary["steps"]
-    # interFoam: the solver's own wall time; native: the time loop (JIT cache load included)
-    if "cell_steps_per_second" in summary:
-        rate = summary["cell_steps_per_second"]
-        solver_wall = cells * steps / rate
+    if backend == "native":
+        loop = summary["loop_wall_s"]
+        # rk2: an inner and a final solve per step
+        work = {"pressure_solves": 2 * steps, "pressure_iterations": 2 * steps * summary["pressure_iterations_mean"],
+                "pressure_residual_last": summary["pressure_residual_max"]}
     else:
-        solver_wall = summary.get("solver_wall_s", wall)
-        rate = cells * steps / solver_wall
+        work = foam_log_work(out / "foam" / "log.interFoam")
+        loop = work["execution_time"]
     error, points = front_error(out / "results.h5")
-    return {"cells": cells, "steps": steps, "wall": solver_wall, "rate": rate,
-            "front_error": error, "points": points}
+    return {"cells": cells, "steps": steps, "wall": wall, "loop": loop, "rate": cells * steps / wall,
+            "loop_rate": cells * steps / loop, "front_error": error, "points": points, **work}
 
 
 def pressure_table(n: int, width: int) -> list[tuple[str, int, float, float]]:
@@ -162,21 +180,30 @@ def main(argv: list[str] | None = None) -> int:
             rows.append((c, native, foam))
     layer = numba.threading_layer()
     print(f"3-D dam break, {rows[0][1]['cells']} cells, {args.cells_across} cells across a, T <= {args.end_T:g}, "
-          f"numba threading layer {layer}")
-    print(f"{'solver':<28}{'steps':>8}{'wall s':>10}{'cell-steps/s':>15}{'front err':>11}{'ratio':>8}")
+          f"numba threading layer {layer}; load {os.getloadavg()}")
+    print(f"{'solver':<22}{'steps':>7}{'wall s':>9}{'loop s':>9}{'cell-steps/s':>14}{'loop c-s/s':>12}"
+          f"{'p solves':>10}{'p iters':>9}{'p resid':>10}{'front err':>11}{'ratio':>7}{'loop ratio':>11}")
     for c, native, foam in rows:
-        ratio = native["rate"] / foam["rate"]
-        print(f"{'native (' + str(c) + ' threads)':<28}{native['steps']:>8}{native['wall']:>10.1f}"
-              f"{native['rate']:>15.3e}{native['front_error']:>11.3f}{ratio:>8.2f}")
-        print(f"{'interFoam (' + str(c) + ' ranks)':<28}{foam['steps']:>8}{foam['wall']:>10.1f}"
-              f"{foam['rate']:>15.3e}{foam['front_error']:>11.3f}{1.0:>8.2f}")
-    print(f"front error: mean |Z - Z_MM| / Z_MM over {rows[0][1]['points']} Martin & Moyce points; "
-          f"ratio: native over interFoam on as many cores")
+        for name, r, ref in ((f"native ({c} threads)", native, foam), (f"interFoam ({c} ranks)", foam, foam)):
+            print(f"{name:<22}{r['steps']:>7}{r['wall']:>9.1f}{r['loop']:>9.1f}{r['rate']:>14.3e}{r['loop_rate']:>12.3e}"
+                  f"{r['pressure_solves']:>10}{r['pressure_iterations']:>9.0f}{r['pressure_residual_last']:>10.1e}"
+                  f"{r['front_error']:>11.3f}{r['rate'] / ref['rate']:>7.2f}{r['loop_rate'] / ref['loop_rate']:>11.2f}")
+    print(f"front error: mean |Z - Z_MM| / Z_MM over {rows[0][1]['points']} Martin & Moyce points; wall: run_case "
+          "start to end for both (setup, process start, decomposePar/reconstructPar, output included); loop: native's "
+          "time loop, interFoam's ExecutionTime; ratio: native over interFoam on as many cores; p resid: native's "
+          "largest final relative residual (||r|| / ||b||, 2-norm), interFoam's last GAMG final residual (its own "
+          "normalised 1-norm): not yet one norm")
+    if len(rows) > 1:
+        one, two = rows[0][1], rows[-1][1]
+        print(f"native {rows[-1][0]} threads over {rows[0][0]} thread: wall {two['rate'] / one['rate']:.2f}, "
+              f"loop {two['loop_rate'] / one['loop_rate']:.2f}")
     print()
     print(f"{'pressure solver':<28}{'iterations':>11}{'seconds':>10}{'residual':>11}")
     for name, iterations, seconds, residual in pressure_table(args.cells_across, args.width_cells):
         print(f"{name:<28}{iterations:>11}{seconds:>10.3f}{residual:>11.2e}")
     c, native, foam = rows[-1]
+    if len(rows) > 1:
+        print(f"RESULT fluid_native_2_over_1_threads={rows[-1][1]['rate'] / rows[0][1]['rate']:.3f}")
     print(f"RESULT fluid_native_over_interfoam={native['rate'] / foam['rate']:.3f}")
     return 0
 
