@@ -198,9 +198,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"native {rows[-1][0]} threads over {rows[0][0]} thread: wall {two['rate'] / one['rate']:.2f}, "
               f"loop {two['loop_rate'] / one['loop_rate']:.2f}")
     print()
-    print(f"{'pressure solver':<28}{'iterations':>11}{'seconds':>10}{'residual':>11}")
+    print(f"{'pressure solver':<28}{'iterations':>11}{'seconds':>10}{'residual':>11}{'factor/iter':>12}")
     for name, iterations, seconds, residual in pressure_table(args.cells_across, args.width_cells):
-        print(f"{name:<28}{iterations:>11}{seconds:>10.3f}{residual:>11.2e}")
+        # mean convergence factor per iteration: (final relative residual)^(1 / iterations)
+        factor = residual ** (1.0 / iterations) if iterations > 1 else float("nan")
+        print(f"{name:<28}{iterations:>11}{seconds:>10.3f}{residual:>11.2e}{factor:>12.3f}")
     c, native, foam = rows[-1]
     if len(rows) > 1:
         print(f"RESULT fluid_native_2_over_1_threads={rows[-1][1]['rate'] / rows[0][1]['rate']:.3f}")
