@@ -9,9 +9,9 @@ second-order central momentum advection (an LES without upwind dissipation) and 
 Bounds, from the data and a convergence study (``benchmarks/fluid_isotropic_decay.py``):
 
 - **resolved energy** (shells 2 .. 16, k0 = 2 pi / 11 M) within 20 % of the measured spectrum
-  integrated over the same band: 10 % for the data (the 3-D spectra are built from 1-D spectra
-  assuming isotropy; CBC's u'/v' departs from 1 by a few percent and their energy decay fits
-  scatter by several percent) plus 10 % for the grid: 32^3 gives 1.15 and 1.05 of the data at 98
+  integrated over the same band: 10 % for the data (our allowance, not a figure CBC state: the
+  3-D spectra are built from 1-D spectra assuming isotropy, which the grid turbulence meets to a
+  few percent) plus 10 % for the grid: 32^3 gives 1.15 and 1.05 of the data at 98
   and 171, 64^3 gives 1.04 and 0.97 (the difference, 0.11 and 0.08, bounds the 32^3 error);
   three seeds move the ratio by under 0.01;
 - **spectrum** at the table's wavenumbers 0.4 - 1.5 cm^-1 (inside the 32^3 cut-off 1.8 cm^-1,
