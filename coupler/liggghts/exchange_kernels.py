@@ -1,10 +1,11 @@
-"""numba kernels of the per-body exchange with LIGGGHTS: orientation, angular velocity, spheres.
+"""numba kernels of the per-body exchange with LIGGGHTS: orientation, angular velocity, spheres,
+and the worker's side of a coupling step (the third body axis, the half kick of a load change).
 
 Pure functions of arrays (numpy and numba only). Their references are the numpy
 functions :func:`coupler.liggghts.library.quaternion_from_axes`,
 :func:`coupler.liggghts.library.omega_from_angular_momentum` and
-:func:`coupler.liggghts.run.sphere_centres`; ``tests/unit/test_liggghts_exchange.py``
-holds them together.
+:func:`coupler.liggghts.run.sphere_centres`, ``np.cross`` and the numpy form of the kick in
+``tests/unit/test_liggghts_exchange.py``, which holds them together.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["omega_from_axes", "quaternions_from_axes", "spheres_from_axes"]
+__all__ = ["load_change_kick", "omega_from_axes", "quaternions_from_axes", "spheres_from_axes", "third_axis"]
 
 
 @njit(cache=True)
@@ -126,3 +127,64 @@ def spheres_from_axes(xcm, ex, ey, ez, sphere_body, offset, lower, length, perio
             if periodic[c]:
                 x = lower[c] + (x - lower[c]) - length[c] * np.floor((x - lower[c]) / length[c])
             out[s, c] = x
+
+
+@njit(cache=True)
+def third_axis(ex, ey, ez):  # noqa: ANN001, ANN201
+    """``ez = ex x ey`` per body, in place: the third axis of a right-handed orthonormal frame.
+
+    Parameters
+    ----------
+    ex, ey : (N, 3) float64
+        The first two body axes in the world frame.
+    ez : (N, 3) float64
+        Written (it may not alias ``ex`` or ``ey``).
+
+    Notes
+    -----
+    The same floats as ``np.cross(ex, ey)`` (each component one difference of two products),
+    without its temporaries (about 30 us for 1000 bodies on this machine against 1 us).
+    """
+    for i in range(ex.shape[0]):
+        ez[i, 0] = ex[i, 1] * ey[i, 2] - ex[i, 2] * ey[i, 1]
+        ez[i, 1] = ex[i, 2] * ey[i, 0] - ex[i, 0] * ey[i, 2]
+        ez[i, 2] = ex[i, 0] * ey[i, 1] - ex[i, 1] * ey[i, 0]
+
+
+@njit(cache=True)
+def load_change_kick(force, torque, held_force, held_torque, mass, half_dt, vcm, angmom,  # noqa: ANN001, ANN201
+                     kick_v, kick_l):
+    """The half kick of a change of the held fluid load, applied to ``vcm`` and ``angmom`` in place.
+
+    Parameters
+    ----------
+    force, torque : (N, 3) float64
+        The new fluid force (N) and torque (N m).
+    held_force, held_torque : (N, 3) float64
+        The load held so far; overwritten with the new one.
+    mass : (N,) float64
+        Body masses (kg).
+    half_dt : float
+        Half the DEM step (s).
+    vcm, angmom : (N, 3) float64
+        Centre-of-mass velocity (m/s) and angular momentum (kg m2/s), kicked in place.
+    kick_v, kick_l : (N, 3) float64
+        Written: the kicks added, ``half_dt (F - F_held) / m`` and ``half_dt (T - T_held)``.
+
+    Notes
+    -----
+    The first half kick of LIGGGHTS's velocity Verlet step uses the force of the last force
+    evaluation, so a load set now enters the coming step whole only with this kick added
+    (:meth:`coupler.liggghts.library.LiggghtsLibrary.set_fluid_loads`). Floats as numpy's
+    ``half_dt * (F - F_held) / m[:, None]``.
+    """
+    for i in range(force.shape[0]):
+        for k in range(3):
+            dv = half_dt * (force[i, k] - held_force[i, k]) / mass[i]
+            dl = half_dt * (torque[i, k] - held_torque[i, k])
+            kick_v[i, k] = dv
+            kick_l[i, k] = dl
+            vcm[i, k] += dv
+            angmom[i, k] += dl
+            held_force[i, k] = force[i, k]
+            held_torque[i, k] = torque[i, k]

@@ -43,6 +43,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.errors import ExternalCodeError
+from coupler.liggghts.exchange_kernels import load_change_kick
 
 __all__ = [
     "LIBRARY_NAME",
@@ -253,7 +254,9 @@ class LiggghtsLibrary:
         lib.lammps_open_no_mpi(len(args), argv, ctypes.byref(self._handle))
         if not self._handle.value:
             raise ExternalCodeError(f"LIGGGHTS: lammps_open_no_mpi failed (log: {self.log_path})")
-        self._registered: set[str] = set()
+        self._registered: dict[str, bytes] = {}
+        self._row_cache: dict[int, ctypes.c_void_p] = {}
+        self._row_keep: dict[int, object] = {}
         self._constants: tuple[FloatArray, FloatArray] | None = None
         self._fluid_force: FloatArray | None = None
         self._fluid_torque: FloatArray | None = None
@@ -299,18 +302,35 @@ class LiggghtsLibrary:
         self._to_of(name.encode(), kind, self._handle, ctypes.byref(pointer), b"double")
         return buffer[:n]
 
+    def _rows(self, array: FloatArray) -> ctypes.c_void_p:
+        """The ``double**`` (one row pointer) that the coupling interface takes for ``array``'s data.
+
+        Kept per data address: the blocks of shared memory and the library's own buffers are
+        handed over every coupling step, and building the ctypes objects anew cost several
+        microseconds a call."""
+        address = array.ctypes.data
+        pointer = self._row_cache.get(address)
+        if pointer is None:
+            if len(self._row_cache) > 64:  # temporaries of earlier calls
+                self._row_cache.clear()
+                self._row_keep.clear()
+            rows = (ctypes.POINTER(ctypes.c_double) * 1)(ctypes.cast(address, ctypes.POINTER(ctypes.c_double)))
+            pointer = ctypes.c_void_p(ctypes.addressof(rows))
+            self._row_cache[address] = pointer
+            self._row_keep[address] = rows
+        return pointer
+
     def _pull(self, name: str, values: npt.ArrayLike) -> None:
         data = np.ascontiguousarray(values, dtype=np.float64)
         if data.ndim != 2 or data.shape[1] != 3:
             raise ValueError(f"{name}: expected an (N, 3) array, got shape {data.shape}")
-        fix = self._locate(self._handle)
-        if not fix:
-            raise ExternalCodeError("LIGGGHTS: no fix couple/cfd defined (needed for per-body writes)")
         if name not in self._registered:
+            fix = self._locate(self._handle)
+            if not fix:
+                raise ExternalCodeError("LIGGGHTS: no fix couple/cfd defined (needed for per-body writes)")
             self._add_pull(fix, name.encode(), b"vector-multisphere")
-            self._registered.add(name)
-        rows = (ctypes.POINTER(ctypes.c_double) * 1)(data.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
-        self._from_of(name.encode(), b"vector-multisphere", self._handle, ctypes.cast(rows, ctypes.c_void_p), b"double")
+            self._registered[name] = name.encode()
+        self._from_of(self._registered[name], b"vector-multisphere", self._handle, self._rows(data), b"double")
 
     def atom_body(self) -> npt.NDArray[np.int64]:
         """Body tag (1-based) of every sphere, in atom-tag order (-1: a sphere of no body)."""
@@ -391,9 +411,7 @@ class LiggghtsLibrary:
             raise ValueError(f"{name}: out must be a C-contiguous ({self.n_bodies}, 3) float64 array")
         if not len(out):
             return
-        rows = (ctypes.POINTER(ctypes.c_double) * 1)(out.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
-        pointer = ctypes.c_void_p(ctypes.addressof(rows))
-        self._to_of(name.encode(), b"vector-multisphere", self._handle, ctypes.byref(pointer), b"double")
+        self._to_of(name.encode(), b"vector-multisphere", self._handle, ctypes.byref(self._rows(out)), b"double")
 
     def constants(self) -> tuple[FloatArray, FloatArray]:
         """Mass (N,) kg and principal moments (N, 3) kg m2 per body, tag order (read once: rigid
@@ -486,24 +504,24 @@ class LiggghtsLibrary:
         n = self.n_bodies
         force = np.ascontiguousarray(force, dtype=np.float64).reshape(n, 3)
         torque = np.ascontiguousarray(torque, dtype=np.float64).reshape(n, 3)
-        old_force = self._fluid_force if self._fluid_force is not None else np.zeros((n, 3))
-        old_torque = self._fluid_torque if self._fluid_torque is not None else np.zeros((n, 3))
+        if self._fluid_force is None or self._fluid_force.shape != force.shape:
+            self._fluid_force = np.zeros((n, 3))
+            self._fluid_torque = np.zeros((n, 3))
+        assert self._fluid_torque is not None
         self._pull("dragforce_cm", force)
         self._pull("hdtorque_cm", torque)
         kick_v = np.zeros((n, 3))
         kick_l = np.zeros((n, 3))
-        if dt is not None and old_force.shape == force.shape:
-            mass = self.constants()[0]
-            kick_v = 0.5 * dt * (force - old_force) / mass[:, None]
-            kick_l = 0.5 * dt * (torque - old_torque)
-            if vcm is None or angmom is None:
-                vcm, angmom = self._push("vcm", 3, n), self._push("angmom", 3, n)
-            vcm += kick_v
-            angmom += kick_l
-            self._pull("vcm", vcm)
-            self._pull("angmom", angmom)
-        self._fluid_force = force.copy()
-        self._fluid_torque = torque.copy()
+        if dt is None:
+            self._fluid_force[...] = force
+            self._fluid_torque[...] = torque
+            return kick_v, kick_l
+        if vcm is None or angmom is None:
+            vcm, angmom = self._push("vcm", 3, n), self._push("angmom", 3, n)
+        load_change_kick(force, torque, self._fluid_force, self._fluid_torque, self.constants()[0], 0.5 * dt,
+                         vcm, angmom, kick_v, kick_l)
+        self._pull("vcm", vcm)
+        self._pull("angmom", angmom)
         return kick_v, kick_l
 
     def close(self) -> None:

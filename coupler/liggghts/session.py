@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.errors import ExternalCodeError
+from coupler.liggghts.exchange_kernels import third_axis
 from coupler.liggghts.library import LIBRARY_NAME, LiggghtsLibrary, omega_from_angular_momentum
 from coupler.liggghts.shared import SharedBodies
 
@@ -130,6 +131,7 @@ class LiggghtsSession:
         # half kicks of a load change already in vcm / angmom, consumed by the next step
         self._pending_v = np.zeros((self.n + self.n_fixed, 3))
         self._pending_l = np.zeros((self.n + self.n_fixed, 3))
+        self._kicked = False  # pending kicks not all zero
         self._force = np.zeros((self.n + self.n_fixed, 3))
         self._torque = np.zeros((self.n + self.n_fixed, 3))
         self._shared: SharedBodies | None = None
@@ -149,6 +151,7 @@ class LiggghtsSession:
         if n_steps >= 1:
             self._pending_v[...] = 0.0
             self._pending_l[...] = 0.0
+            self._kicked = False
         return self.time
 
     def state(self) -> dict[str, np.ndarray]:
@@ -216,6 +219,7 @@ class LiggghtsSession:
                                                       angmom=self._now[1])
             self._pending_v += kick_v
             self._pending_l += kick_l
+            self._kicked = True
         loaded = time.perf_counter()
         if n_steps > 0:
             self.advance(n_steps)
@@ -225,9 +229,12 @@ class LiggghtsSession:
                                 ("ey", "ey_space")):
                 self.lib.body_vector_into(name, shared[block])
             # the third axis of the right-handed orthonormal frame (one read fewer)
-            shared["ez"][...] = np.cross(shared["ex"], shared["ey"])
-            self._now = (shared["vcm"].copy(), shared["angmom"].copy())
-            if np.any(self._pending_v) or np.any(self._pending_l):
+            third_axis(shared["ex"], shared["ey"], shared["ez"])
+            if self._now is None or self._now[0].shape != shared["vcm"].shape:
+                self._now = (np.empty_like(shared["vcm"]), np.empty_like(shared["angmom"]))
+            np.copyto(self._now[0], shared["vcm"])
+            np.copyto(self._now[1], shared["angmom"])
+            if self._kicked:
                 shared["vcm"] -= self._pending_v
                 shared["angmom"] -= self._pending_l
         parts = (loaded - started, ran - loaded, time.perf_counter() - ran)
@@ -271,6 +278,7 @@ class LiggghtsSession:
         kick_v, kick_l = self.lib.set_fluid_loads(self._force, self._torque, dt=self.dt)
         self._pending_v += kick_v
         self._pending_l += kick_l
+        self._kicked = True
 
     def contacts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Contacts of the moving bodies: with other bodies, the fixed bed and the walls.

@@ -21,13 +21,24 @@ from coupler.coupling.participant import FLUID_WRITE, DemParticipant, FluidParti
 from coupler.coupling.solid_map import native_lattices
 from coupler.errors import CouplerError
 from coupler.native.grid import Grid
-from coupler.native.solid import blend_solid_velocity, face_average, fluid_force_density
+from coupler.native.solid import face_average, fluid_force_density
+from coupler.native.solid_kernels import covered_field_reset
 from coupler.native.threads import SERIAL_CELLS, SERIAL_DEM_SPHERES, limited_threads
 
 __all__ = ["NativeDem", "NativeFluid"]
 
 FloatArray = npt.NDArray[np.float64]
 FACES = (("u_fcc", "fcc"), ("v_cfc", "cfc"), ("w_ccf", "ccf"))
+
+
+def _boundary_planes(ndim: int, axis: int, last: int) -> tuple[tuple[slice | int, ...], ...]:
+    """The first and last planes along ``axis`` (the faces the boundary conditions set)."""
+    out = []
+    for k in (0, last):
+        face: list[slice | int] = [slice(None)] * ndim
+        face[axis] = k
+        out.append(tuple(face))
+    return tuple(out)
 
 
 class NativeFluid(FluidParticipant):
@@ -116,32 +127,52 @@ class NativeFluid(FluidParticipant):
         return out
 
     def _reset(self, dt: float) -> None:
-        """Eq. (A.3.70) (or its limit) on the predicted face velocities; the momentum it took."""
+        """Eq. (A.3.70) (or its limit) on the predicted face velocities; the momentum it took.
+
+        Only the covered locations (``alpha > 0``: where grains or the bed are, about a sixth of
+        the flume's) are visited (:func:`coupler.native.solid_kernels.covered_field_reset`), and
+        the momentum is formed there and on the boundary planes, the only other locations whose
+        velocity can change (the boundary conditions applied after the reset follow the
+        interior). Elsewhere ``u`` is untouched and the momentum zero, so every array equals
+        that of the dense masks ``covered & limit`` / ``covered & ~limit`` bit for bit
+        (``tests/unit/test_native_participants.py``).
+        """
         model, grid = self.model, self.grid
         alpha, us = self._solid.get("solid_fraction", {}), self._solid.get("solid_velocity", {})
         rho_s, limit = self._solid.get("solid_density", {}), self._solid.get("solid_limit", {})
         self._density = self._fluid_density()
-        before = {}
-        for name, loc in FACES:
+        covered: dict[str, tuple[npt.NDArray[np.int64], FloatArray]] = {}
+        planes: dict[str, list[tuple[tuple[slice | int, ...], FloatArray]]] = {}
+        for axis, (name, loc) in enumerate(FACES):
             u = getattr(model, name)
-            before[loc] = u.copy()
+            if not u.flags.c_contiguous:
+                u = np.ascontiguousarray(u)
+                setattr(model, name, u)
+            planes[loc] = [(face, u[face].copy()) for face in _boundary_planes(u.ndim, axis, u.shape[axis] - 1)]
             a = alpha.get(loc)
             if a is None:
                 continue
-            covered = a > 0.0
-            if not covered.any():
+            flat = (a.reshape(-1), us[loc].reshape(-1), rho_s[loc].reshape(-1),
+                    self._density[loc].reshape(-1), limit[loc].reshape(-1))
+            flat = tuple(np.ascontiguousarray(f, dtype=np.float64) for f in flat)
+            index = np.flatnonzero(flat[0] > 0.0)
+            if not index.size:
                 continue
-            full = covered & (limit[loc] > 0.5)
-            part = covered & ~full
-            u[full] = us[loc][full]
-            if part.any():
-                u[part] = blend_solid_velocity(u[part], us[loc][part], a[part], rho_s[loc][part],
-                                               self._density[loc][part])
+            before = np.empty(index.size)
+            covered_field_reset(u.reshape(-1), index, *flat[:2], flat[2], flat[3], flat[4], before)
+            covered[loc] = (index, before)
         model.boundaries.apply_to_velocity(grid, model.u_fcc, model.v_cfc, model.w_ccf, model.time)
         volume = grid.cell_volume
-        self._reset_force = {
-            loc: self._density[loc] * (before[loc] - getattr(model, name)) / dt * volume for name, loc in FACES
-        }
+        self._reset_force = {}
+        for name, loc in FACES:
+            u, rho = getattr(model, name), self._density[loc]
+            force = np.zeros(u.shape)
+            if loc in covered:
+                index, before = covered[loc]
+                force.reshape(-1)[index] = rho.reshape(-1)[index] * (before - u.reshape(-1)[index]) / dt * volume
+            for face, before in planes[loc]:
+                force[face] = rho[face] * (before - u[face]) / dt * volume
+            self._reset_force[loc] = force
 
     def advance(self, dt: float) -> float:
         model = self.model

@@ -28,6 +28,7 @@ from numba import njit, prange
 __all__ = [
     "body_boxes",
     "body_fractions",
+    "covered_field_reset",
     "integrate_component_force",
     "merge_bed_fractions",
     "merge_body_fractions",
@@ -962,6 +963,50 @@ def sparse_face_average(field_ccc: np.ndarray, axis: int, periodic: bool, index:
             a, b = field_ccc[i, j, lo], field_ccc[i, j, hi]
         out[e] = 0.5 * (a + b)
     return out
+
+
+@njit(parallel=True, cache=True)
+def covered_field_reset(
+    u: np.ndarray,
+    index: np.ndarray,
+    alpha: np.ndarray,
+    u_s: np.ndarray,
+    rho_s: np.ndarray,
+    rho_f: np.ndarray,
+    limit: np.ndarray,
+    before: np.ndarray,
+) -> None:
+    """The reset of Eq. (A.3.70) (or its limit) at the covered locations of per-location fields.
+
+    Parameters
+    ----------
+    u : (L,) float64
+        One velocity component, flat (m/s); reset in place at ``index``.
+    index : (M,) int64
+        The covered locations (flat, distinct): where ``alpha > 0``.
+    alpha, u_s, rho_s, rho_f, limit : (L,) float64
+        Flat per-location fields: solid fraction, rigid velocity of the owner (m/s), density of
+        the owner (kg/m3), local fluid density (kg/m3) and the limit flag (> 0.5: ``u = u_s``).
+    before : (M,) float64
+        Written: ``u`` at ``index`` before the reset (m/s).
+
+    Notes
+    -----
+    The fields are those the fluid participant is handed (``solid_fraction``, ``solid_velocity``,
+    ``solid_density``, ``solid_limit``); :func:`sparse_solid_reset` does the same from owners. The
+    blend ``(m_s u_s + m_f u) / (m_s + m_f)``, ``m_s = rho_s alpha``, ``m_f = rho_f (1 - alpha)``,
+    in the order of :func:`coupler.native.solid.blend_solid_velocity`: the same floats.
+    """
+    for e in prange(index.shape[0]):
+        i = index[e]
+        before[e] = u[i]
+        if limit[i] > 0.5:
+            u[i] = u_s[i]
+        else:
+            a = alpha[i]
+            m_s = rho_s[i] * a
+            m_f = rho_f[i] * (1.0 - a)
+            u[i] = (m_s * u_s[i] + m_f * u[i]) / (m_s + m_f)
 
 
 @njit(parallel=True, cache=True)

@@ -7,7 +7,13 @@ import os
 import numpy as np
 import pytest
 
-from coupler.liggghts.exchange_kernels import omega_from_axes, quaternions_from_axes, spheres_from_axes
+from coupler.liggghts.exchange_kernels import (
+    load_change_kick,
+    omega_from_axes,
+    quaternions_from_axes,
+    spheres_from_axes,
+    third_axis,
+)
 from coupler.liggghts.library import omega_from_angular_momentum, quaternion_from_axes
 from coupler.liggghts.session import _rotation
 from coupler.liggghts.shared import BLOCKS, SharedBodies
@@ -65,6 +71,35 @@ def test_sphere_kernel_is_r_g_plus_r_of_q_times_offset_wrapped_on_periodic_axes(
     assert np.all((out[:, 0] >= 0.0) & (out[:, 0] < 1.0))
     # y and z are not wrapped (the first sphere reaches beyond y = 1)
     assert out[:, 1].max() > 1.0 and np.abs(out[:, 1:] - reference[:, 1:]).max() < 1e-15
+
+
+def test_third_axis_kernel_is_the_cross_product_and_completes_the_frame():
+    _, (ex, ey, ez), _ = _frames(400)
+    out = np.full((400, 3), np.nan)
+    third_axis(ex, ey, out)
+    # the same floats as numpy's cross product (one difference of two products each)
+    assert np.array_equal(out, np.cross(ex, ey))
+    # and the rotation's own third column, up to the rounding of R(q) (1e-15)
+    assert np.abs(out - ez).max() < 1e-15
+
+
+def test_load_change_kick_is_half_a_step_of_the_change_over_the_mass():
+    rng = np.random.default_rng(7)
+    n, dt = 200, 1e-5
+    force, torque, held_f, held_t, vcm, angmom = (rng.normal(size=(n, 3)) for _ in range(6))
+    mass = rng.uniform(0.01, 1.0, n)
+    expect_v = 0.5 * dt * (force - held_f) / mass[:, None]
+    expect_l = 0.5 * dt * (torque - held_t)
+    v0, l0 = vcm.copy(), angmom.copy()
+    kick_v, kick_l = np.empty((n, 3)), np.empty((n, 3))
+    load_change_kick(force, torque, held_f, held_t, mass, 0.5 * dt, vcm, angmom, kick_v, kick_l)
+    # the numpy form of LiggghtsLibrary.set_fluid_loads before the kernel, float for float
+    assert np.array_equal(kick_v, expect_v) and np.array_equal(kick_l, expect_l)
+    assert np.array_equal(vcm, v0 + expect_v) and np.array_equal(angmom, l0 + expect_l)
+    # the held load is now the new one: a second call with the same load kicks nothing
+    assert np.array_equal(held_f, force) and np.array_equal(held_t, torque)
+    load_change_kick(force, torque, held_f, held_t, mass, 0.5 * dt, vcm, angmom, kick_v, kick_l)
+    assert not kick_v.any() and not kick_l.any()
 
 
 def test_shared_blocks_are_seen_by_a_second_mapping_and_the_file_goes_at_unlink():
