@@ -235,8 +235,9 @@ class LiggghtsSession:
             np.copyto(self._now[0], shared["vcm"])
             np.copyto(self._now[1], shared["angmom"])
             if self._kicked:
-                shared["vcm"] -= self._pending_v
-                shared["angmom"] -= self._pending_l
+                vcm, angmom = shared["vcm"], shared["angmom"]
+                vcm -= self._pending_v
+                angmom -= self._pending_l
         parts = (loaded - started, ran - loaded, time.perf_counter() - ran)
         self._exchange_seconds = [a + b for a, b in zip(self._exchange_seconds, parts, strict=True)]
         self._exchanges += 1
