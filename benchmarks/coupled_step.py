@@ -116,7 +116,7 @@ class Recorder:
         dem = sim.dem.diagnostics()
         row["dem_own"] = float(dem.get("last_run_seconds", np.nan))
         row["position"] = sim.coupling.position.copy()
-        row["force"] = sim.coupling.fluid_force.copy()
+        row["fluid_force"] = sim.coupling.fluid_force.copy()  # "force" is the reduction's time
         self.steps.append(row)
         self.last = time.perf_counter()
 
@@ -171,9 +171,9 @@ def main() -> int:
         if name == "native/native":
             continue
         pos = np.array([r["position"] for r in rec.steps]) - np.array([r["position"] for r in native])
-        force = np.array([r["force"] for r in rec.steps]) - np.array([r["force"] for r in native])
+        force = np.array([r["fluid_force"] for r in rec.steps]) - np.array([r["fluid_force"] for r in native])
         scale_x = np.ptp(np.array([r["position"] for r in native]), axis=0).max() or 1.0
-        scale_f = np.abs(np.array([r["force"] for r in native])).max() or 1.0
+        scale_f = np.abs(np.array([r["fluid_force"] for r in native])).max() or 1.0
         print(f"{name:24s} position RMS {np.sqrt(np.mean(pos**2)):.3e} m (max {np.abs(pos).max():.3e} m, "
               f"range {scale_x:.3e} m); fluid force RMS {np.sqrt(np.mean(force**2)) / scale_f:.3e} "
               f"(max {np.abs(force).max() / scale_f:.3e}) of the largest native force")

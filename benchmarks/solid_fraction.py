@@ -6,7 +6,7 @@ through ``DemModel.from_case``). Per operation, on 1 and on 2 numba threads:
 
 * ``solid fraction``: grains on the four location sets merged with the bed. *Old*: today's
   dense serial kernel (``union_solid_fraction``) plus the dense bed merge of
-  ``CoupledModel._solid``. *New*: :class:`coupler.native.solid.SolidCache` with the bed cached,
+  ``SolidMap.update``. *New*: :class:`coupler.native.solid.SolidCache` with the bed cached,
   every body moved since the last call (all recomputed: the flume's grains are in motion), and
   with no body moved (a bed at rest: nothing recomputed); ``sparse`` is
   :func:`~coupler.native.solid.sparse_solid_fraction` alone, without the bed;
@@ -14,6 +14,10 @@ through ``DemModel.from_case``). Per operation, on 1 and on 2 numba threads:
 * ``reset`` (A.3.70, with the limit for the resolved grains as ``reset = "auto"``): the rigid
   velocity, the copy of the predicted velocity, the face density and the blend. *Old*: the dense
   code of ``CoupledModel._reset_velocity``; *new*: covered locations only;
+* ``fluid reset``: ``NativeFluid._reset`` as the coupled step runs it, on the fields the solid map
+  hands it (solid fraction, rigid velocity, owner density, limit flag per location): *old* the
+  dense boolean masks it used, *new* the covered locations only (``covered_field_reset``), its
+  momentum included;
 * ``force sums``: the alpha-weighted and the unweighted integrals of the exchange force (old:
   ``integrate_fluid_force`` on dense arrays; new: ``integrate_sparse_force`` on the covered
   values).
@@ -22,7 +26,10 @@ Each new result is checked equal to the old one (``np.array_equal``) before timi
 the median of ``--repeats`` calls (ms). The last line is ``RESULT solid_map_speedup=<old/new>``:
 solid fraction (all moving) + reset + force sums, old over new, on 2 threads.
 
-Usage: ``python benchmarks/solid_fraction.py [--repeats 7]``
+The share of the step is printed against ``--step-ms``: the issue's 883 ms by default; pass the
+step measured on the same machine (the loop's ``coupling.timings`` of ``cases/gravel_flume.toml``).
+
+Usage: ``python benchmarks/solid_fraction.py [--repeats 7] [--step-ms 883]``
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numba
 import numpy as np
@@ -40,9 +48,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coupler.case import load_case  # noqa: E402
+from coupler.coupling.solid_map import SolidMap, bed_from_case  # noqa: E402
 from coupler.native.dem.model import DemModel  # noqa: E402
 from coupler.native.grid import Grid  # noqa: E402
-from coupler.native.simulation import _bed_solid  # noqa: E402
+from coupler.native.participants import FACES, NativeFluid  # noqa: E402
 from coupler.native.solid import (  # noqa: E402
     LOCATIONS,
     LOCATIONS_UVW,
@@ -151,6 +160,26 @@ def old_forces(solid, dens, pos):
     return out
 
 
+def old_fluid_reset(fluid, dt):
+    """The dense body of ``NativeFluid._reset`` before the covered-only kernel (boolean masks)."""
+    model, grid = fluid.model, fluid.grid
+    alpha, us = fluid._solid["solid_fraction"], fluid._solid["solid_velocity"]
+    rho_s, limit = fluid._solid["solid_density"], fluid._solid["solid_limit"]
+    density = fluid._fluid_density()
+    before = {}
+    for name, loc in FACES:
+        u = getattr(model, name)
+        before[loc] = u.copy()
+        a = alpha[loc]
+        covered = a > 0.0
+        full = covered & (limit[loc] > 0.5)
+        part = covered & ~full
+        u[full] = us[loc][full]
+        u[part] = blend_solid_velocity(u[part], us[loc][part], a[part], rho_s[loc][part], density[loc][part])
+    model.boundaries.apply_to_velocity(grid, model.u_fcc, model.v_cfc, model.w_ccf, model.time)
+    return {loc: density[loc] * (before[loc] - getattr(model, name)) / dt * grid.cell_volume for name, loc in FACES}
+
+
 # --------------------------------------------------------------------------- new code
 
 
@@ -174,6 +203,8 @@ def new_forces(sparse, dens_at, pos):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--step-ms", type=float, default=FLUME_STEP_MS,
+                        help="the native coupled flume step (ms) the share is taken of")
     args = parser.parse_args()
     case = load_case(REPO / "cases" / "gravel_flume.toml")
     grid = Grid.from_case(case)
@@ -195,7 +226,12 @@ def main() -> None:
     u = [rng.normal(size=grid.face_shape(a)) for a in range(3)]
     dens = [rng.normal(size=grid.face_shape(a)) for a in range(3)]
     lattices = grid_lattices(grid)
-    bed_old = _bed_solid(case, grid)
+    fluid = NativeFluid()
+    fluid.initialize(case)
+    fluid._started = True  # fields held without the reset at t = 0
+    # the bed as the coupled step merges it (SolidMap's dense bed fraction per location set)
+    bed_old = SimpleNamespace(alpha=SolidMap(lattices, np.zeros(0), np.zeros(0, np.int64), np.zeros(0),
+                                             bed=bed_from_case(case))._bed_alpha)
     bed_new = fixed_bed_solid(case, lattices)
     print(
         f"gravel_flume: {grid.shape} = {grid.n_cells} cells, {n} clumps, {len(srad)} spheres; "
@@ -256,6 +292,31 @@ def main() -> None:
         t["reset_new"] = median_ms(
             lambda: new_reset(sparse, u, body_pos, body_vel, body_om, rho_ccc, density, limit, grid), args.repeats
         )
+        # the reset as NativeFluid runs it, on the fields the solid map hands it
+        us_faces = old_rigid(solid, body_pos, body_vel, body_om)
+        fields = {"solid_fraction": {}, "solid_velocity": {}, "solid_density": {}, "solid_limit": {}}
+        for axis, loc in enumerate(LOCATIONS_UVW):
+            owner = solid.owner[loc]
+            fields["solid_fraction"][loc] = solid.alpha[loc]
+            fields["solid_velocity"][loc] = us_faces[axis]
+            fields["solid_density"][loc] = np.where(owner >= 0, density[np.clip(owner, 0, n)], 0.0)
+            fields["solid_limit"][loc] = ((solid.alpha[loc] > 0.0) & (owner >= 0)
+                                          & limit[np.clip(owner, 0, n)]).astype(np.float64)
+        for key, values in fields.items():
+            fluid.write(key, values)
+        for axis, (name, _) in enumerate(FACES):
+            getattr(fluid.model, name)[...] = u[axis]
+        f_old = old_fluid_reset(fluid, 1e-3)
+        u_old = [getattr(fluid.model, name).copy() for name, _ in FACES]
+        for axis, (name, _) in enumerate(FACES):
+            getattr(fluid.model, name)[...] = u[axis]
+        fluid._reset(1e-3)
+        f_new = fluid.read("reset_force")
+        for axis, (name, loc) in enumerate(FACES):
+            assert np.array_equal(getattr(fluid.model, name), u_old[axis]) and np.array_equal(f_new[loc], f_old[loc])
+        # (repeated resets of the same fields converge u; the work per call is the same)
+        t["fluid_reset_old"] = median_ms(lambda: old_fluid_reset(fluid, 1e-3), args.repeats)
+        t["fluid_reset_new"] = median_ms(lambda: fluid._reset(1e-3), args.repeats)
         t["force_old"] = median_ms(lambda: old_forces(solid, dens, body_pos), args.repeats)
         t["force_new"] = median_ms(lambda: new_forces(sparse, dens_at, body_pos), args.repeats)
         return t, sparse
@@ -269,6 +330,7 @@ def main() -> None:
             (threads, "sparse_solid_fraction, 4 sets, no bed", t["solid_old"], t["sparse"]),
             (threads, "rigid velocity (A.3.61), 3 face sets", t["rigid_old"], t["rigid_new"]),
             (threads, "reset (A.3.70) incl. rigid velocity", t["reset_old"], t["reset_new"]),
+            (threads, "NativeFluid reset on the given fields", t["fluid_reset_old"], t["fluid_reset_new"]),
             (threads, "force sums (weighted + exchange)", t["force_old"], t["force_new"]),
         ]
     print(f"covered locations: {', '.join(f'{loc} {sparse[loc].size}' for loc in LOCATIONS)} of ~{grid.n_cells}")
@@ -278,11 +340,13 @@ def main() -> None:
     t2 = totals[max(totals)]
     old_sum = t2["solid_old"] + t2["reset_old"] + t2["force_old"]
     new_sum = t2["solid_new"] + t2["reset_new"] + t2["force_new"]
+    step = args.step_ms
+    wired = t2["solid_new"] + t2["fluid_reset_new"]
     print(
         f"on {max(totals)} threads: solid fraction + reset + force sums {old_sum:.1f} ms -> {new_sum:.1f} ms; "
         f"solid fraction + reset {t2['solid_old'] + t2['reset_old']:.1f} -> {t2['solid_new'] + t2['reset_new']:.1f} ms "
-        f"= {100 * (t2['solid_new'] + t2['reset_new']) / FLUME_STEP_MS:.1f} % of the {FLUME_STEP_MS:.0f} ms flume step "
-        f"(goal 10 %)"
+        f"= {100 * (t2['solid_new'] + t2['reset_new']) / step:.1f} % of a {step:.0f} ms flume step (goal 10 %); "
+        f"with the reset as NativeFluid runs it: {wired:.1f} ms = {100 * wired / step:.1f} %"
     )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     print(f"RESULT solid_map_speedup={old_sum / new_sum:.2f}")
