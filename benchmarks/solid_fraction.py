@@ -1,8 +1,8 @@
 """Solid fraction, rigid velocity, reset and force sums on the gravel flume: today's code vs sparse.
 
 The flume of ``cases/gravel_flume.toml`` (today 120 x 30 x 46 = 165,600 cells, 165 clumps, 1,898
-spheres, and its fixed bed; issue 11 measured it at 302,400 cells and 282 clumps) at its initial poses (``coupler.placement.initial_bodies``
-through ``DemModel.from_case``). Per operation, on 1 and on 2 numba threads:
+spheres, and its fixed bed; issue 11 measured it at 302,400 cells and 282 clumps) at its initial
+poses (``coupler.placement.initial_bodies`` through ``DemModel.from_case``). Per operation, on 1 and on 2 numba threads:
 
 * ``solid fraction``: grains on the four location sets merged with the bed. *Old*: today's
   dense serial kernel (``union_solid_fraction``) plus the dense bed merge of
