@@ -7,7 +7,10 @@ What the orchestrator pays per coupling step of one DEM step, through the worker
   ``velocity`` and ``omega``; and the same split into its parts;
 * the pickled worker calls it replaces (``state``, ``set_fluid_loads``, ``advance``), for
   comparison;
-* the DEM step alone (a batch of ``run N pre no post no``).
+* the DEM step alone (a batch of ``run N pre no post no``);
+* the participant's coupling step with the direct views of LIGGGHTS's per-body arrays off
+  (every read and write through the coupling interface's copies, as before the views), for
+  comparison in the same run.
 
 The last line is ``RESULT liggghts_driver_ms_per_step=<ms>``: the driving overhead of one
 coupling step, i.e. the participant's full coupling step minus the DEM step (batch), both
@@ -103,9 +106,17 @@ def main() -> None:
                 read()
 
             read_motion = _time(read_fresh, repeats)
+            if not worker.call("direct_access"):
+                print("note: the direct views of LIGGGHTS's per-body arrays are not in use")
             worker.call("exchange_timings")
             coupled = _time(coupling_step, repeats)
             inside("coupled")
+            worker.call("direct_access", False)
+            worker.call("exchange_timings")
+            copies = _time(coupling_step, repeats)
+            inside("copies")
+            worker.call("direct_access", True)
+            coupled_again = _time(coupling_step, repeats)
             contact_force = _time(lambda: (dem._derived.pop("contact_force", None), dem.read("contact_force")),
                                   repeats)
         finally:
@@ -140,6 +151,12 @@ def main() -> None:
         ("  in the worker: write the motion into shared memory", split["coupled"][2]),
         ("  socket round trip + orchestrator side (the rest)", coupled - sum(split["coupled"])),
         ("  driving overhead = coupling step - DEM step", overhead),
+        ("participant: coupling step, direct views off (copies)", copies),
+        ("  in the worker: apply the loads", split["copies"][0]),
+        ("  in the worker: run 1 pre no post no", split["copies"][1]),
+        ("  in the worker: write the motion into shared memory", split["copies"][2]),
+        ("  driving overhead, views off", copies - step_batch),
+        ("participant: coupling step, views on again (drift check)", coupled_again),
         ("pickled calls: state (pose, velocities, mass, inertia)", old_state),
         ("pickled calls: motion (xcm, vcm, angmom)", old_motion),
         ("pickled calls: set_fluid_loads", old_write),
@@ -149,6 +166,7 @@ def main() -> None:
     for name, value in rows:
         print(f"{name:<62} {value:8.3f} {value / step_batch:11.2f}")
     print(f"overhead, participant over pickled calls: {overhead / max(old_coupled - step_batch, 1e-9):.2f}")
+    print(f"overhead, views on over views off: {overhead / max(copies - step_batch, 1e-9):.2f}")
     print(f"RESULT liggghts_driver_ms_per_step={overhead:.3f}")
 
 

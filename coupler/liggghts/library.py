@@ -20,6 +20,15 @@ What it does, and the facts of LIGGGHTS 3.8 it relies on (measured on Debian's b
   ``vcm``, ``angmom``, ``fcm``), after registering it as a pull property of
   the coupling fix (``FixCfdCoupling::add_pull_property``, again by mangled name, on the
   pointer that ``locate_coupling_fix`` returns);
+* the same per-body arrays without copies (:meth:`LiggghtsLibrary.body_views`): LIGGGHTS's
+  ``Properties::find_property`` (the look-up the coupling interface itself makes, called by its
+  mangled name on an instance built here) returns the address of a ``fix multisphere`` per-body
+  container (a ``double**`` whose rows are one contiguous block, in local body order), of
+  ``nbody`` and ``nbody_all`` and of the body tags ``id_multisphere``. Each coupling-interface
+  call instead zeroes a reduction buffer of at least 10,000 doubles and runs an
+  ``MPI_Allreduce`` (40-50 us for 1000 bodies); the views are used only while every body is
+  local and in tag order (one process, tags 1..N in order) and are fetched again after any
+  command (a ``run`` may reallocate or reorder the containers);
 * stepping with ``run N pre no post no`` (about 0.8 ms per step for 1000 clumps
   against 5.5 ms for a plain ``run N``).
 
@@ -35,6 +44,7 @@ state it reports until the next step, so reads always give the state at the curr
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import re
 from pathlib import Path
@@ -47,6 +57,7 @@ from coupler.liggghts.exchange_kernels import load_change_kick
 
 __all__ = [
     "LIBRARY_NAME",
+    "VIEW_NAMES",
     "LiggghtsLibrary",
     "last_error",
     "omega_from_angular_momentum",
@@ -63,6 +74,13 @@ _DATA_FROM_OF = "_Z19data_of_to_liggghtsPKcS0_PvS1_S0_"
 _LOCATE_FIX = "_Z19locate_coupling_fixPv"
 _ADD_PULL = "_ZN9LAMMPS_NS14FixCfdCoupling17add_pull_propertyEPKcS2_"
 _MAXTAG_MS = "_Z22liggghts_get_maxtag_msPv"
+_PROPERTIES_NEW = "_ZN9LAMMPS_NS10PropertiesC1EPNS_6LAMMPSE"
+_FIND_PROPERTY = "_ZN9LAMMPS_NS10Properties13find_propertyEPKcS2_RiS3_"
+#: Bytes reserved for our own ``LAMMPS_NS::Properties`` object (it holds a vtable pointer,
+#: about twenty references of ``Pointers`` and a few fields: under 300 bytes).
+_PROPERTIES_BYTES = 1024
+#: Per-body vectors of ``fix multisphere`` that :meth:`LiggghtsLibrary.body_views` maps.
+VIEW_NAMES = ("xcm", "vcm", "angmom", "ex_space", "ey_space", "ez_space", "fcm", "dragforce_cm", "hdtorque_cm")
 
 _ERROR_RE = re.compile(r"^(ERROR(?: on proc \d+)?:.*)$")
 
@@ -245,6 +263,17 @@ class LiggghtsLibrary:
         self._maxtag_ms = getattr(lib, _MAXTAG_MS)
         self._maxtag_ms.argtypes = [ctypes.c_void_p]
         self._maxtag_ms.restype = ctypes.c_int
+        self._find_property = None
+        self._properties = None
+        with contextlib.suppress(AttributeError):  # the views need both symbols
+            construct = getattr(lib, _PROPERTIES_NEW)
+            self._find_property = getattr(lib, _FIND_PROPERTY)
+            construct.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+            construct.restype = None
+            self._find_property.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_char_p,
+                                            ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+            self._find_property.restype = ctypes.c_void_p
+            self._construct_properties = construct
 
         self.log_path = str(log_path)
         self.screen_path = str(screen_path)
@@ -260,10 +289,15 @@ class LiggghtsLibrary:
         self._constants: tuple[FloatArray, FloatArray] | None = None
         self._fluid_force: FloatArray | None = None
         self._fluid_torque: FloatArray | None = None
+        # direct views of the per-body arrays: None = not fetched since the last command
+        self._views: dict[str, FloatArray] | None = None
+        self._len = (ctypes.c_int(), ctypes.c_int())
+        self._use_views = True
 
     # ------------------------------------------------------------------ commands
     def command(self, line: str) -> None:
         """Execute one LIGGGHTS command (an error aborts the process)."""
+        self._views = None
         self._lib.lammps_command(self._handle, line.encode())
 
     def commands(self, text: str) -> None:
@@ -275,6 +309,7 @@ class LiggghtsLibrary:
 
     def file(self, path: str | Path) -> None:
         """Execute an input script file."""
+        self._views = None
         self._lib.lammps_file(self._handle, str(path).encode())
 
     def run(self, n_steps: int, setup: bool = False) -> None:
@@ -293,8 +328,74 @@ class LiggghtsLibrary:
         """Number of multisphere bodies (the largest body tag)."""
         return int(self._maxtag_ms(self._handle))
 
+    @property
+    def use_views(self) -> bool:
+        """False: never use :meth:`body_views` (the coupling interface's copies only; the tests
+        compare both ways)."""
+        return self._use_views
+
+    @use_views.setter
+    def use_views(self, on: bool) -> None:
+        self._use_views = bool(on)
+        self._views = None
+
     # ------------------------------------------------------------------ per-body data
+    def _property(self, name: str, kind: bytes) -> tuple[int, int, int]:
+        """``Properties::find_property``: (address, len1, len2); address 0 if not found."""
+        if self._properties is None:
+            self._properties = ctypes.create_string_buffer(_PROPERTIES_BYTES)
+            self._construct_properties(self._properties, self._handle)
+        len1, len2 = self._len
+        len1.value = len2.value = -1
+        address = self._find_property(self._properties, name.encode(), kind, ctypes.byref(len1),
+                                      ctypes.byref(len2))
+        return int(address or 0), len1.value, len2.value
+
+    def body_views(self) -> dict[str, FloatArray] | None:
+        """Views (no copies) of the per-body vectors :data:`VIEW_NAMES` of ``fix multisphere``,
+        (N, 3) each in tag order, or None where they cannot be trusted.
+
+        They are fetched on the first call after a command and are valid until the next
+        command (a ``run`` may reallocate or reorder the containers): never keep them.
+        None when the symbols are missing, :attr:`use_views` is off, or the bodies are not all
+        local and in tag order (``nbody == nbody_all == `` the largest tag, tags 1..N in
+        local order); then the coupling interface's copies are the way.
+        """
+        if self._views is not None:
+            return self._views or None
+        self._views = {}
+        if not self.use_views or self._find_property is None or not self._handle.value:
+            return None
+        scalar = b"scalar-multisphere"
+        counts = []
+        for name in ("nbody", "nbody_all"):
+            address, _, _ = self._property(name, scalar)
+            if not address:
+                return None
+            counts.append(ctypes.c_int.from_address(address).value)
+        n = self.n_bodies
+        if counts != [n, n] or n < 1:
+            return None
+        address, len1, len2 = self._property("id_multisphere", scalar)
+        if not address or len1 != n or len2 != 1:
+            return None
+        tags = np.ctypeslib.as_array(ctypes.cast(address, ctypes.POINTER(ctypes.c_int)), shape=(n,))
+        if not np.array_equal(tags, np.arange(1, n + 1, dtype=tags.dtype)):
+            return None
+        views = {}
+        for name in VIEW_NAMES:
+            address, len1, len2 = self._property(name, b"vector-multisphere")
+            if not address or len1 != n or len2 != 3:
+                return None
+            first = ctypes.cast(address, ctypes.POINTER(ctypes.POINTER(ctypes.c_double)))[0]
+            views[name] = np.ctypeslib.as_array(first, shape=(n, 3))
+        self._views = views
+        return views
+
     def _push(self, name: str, width: int, n: int) -> FloatArray:
+        views = self.body_views() if width == 3 else None
+        if views is not None and name in views and len(views[name]) == n:
+            return views[name].copy()
         buffer = np.zeros((max(n, 1), width))
         rows = (ctypes.POINTER(ctypes.c_double) * 1)(buffer.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
         pointer = ctypes.c_void_p(ctypes.addressof(rows))
@@ -324,6 +425,10 @@ class LiggghtsLibrary:
         data = np.ascontiguousarray(values, dtype=np.float64)
         if data.ndim != 2 or data.shape[1] != 3:
             raise ValueError(f"{name}: expected an (N, 3) array, got shape {data.shape}")
+        views = self.body_views()
+        if views is not None and name in views and data.shape == views[name].shape:
+            np.copyto(views[name], data)
+            return
         if name not in self._registered:
             fix = self._locate(self._handle)
             if not fix:
@@ -410,6 +515,10 @@ class LiggghtsLibrary:
         if out.shape != (self.n_bodies, 3) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"{name}: out must be a C-contiguous ({self.n_bodies}, 3) float64 array")
         if not len(out):
+            return
+        views = self.body_views()
+        if views is not None and name in views:
+            np.copyto(out, views[name])
             return
         self._to_of(name.encode(), b"vector-multisphere", self._handle, ctypes.byref(self._rows(out)), b"double")
 
@@ -526,6 +635,7 @@ class LiggghtsLibrary:
 
     def close(self) -> None:
         """Close the instance (flushes the log)."""
+        self._views = None
         if self._handle.value:
             self._lib.lammps_close(self._handle)
             self._handle = ctypes.c_void_p()

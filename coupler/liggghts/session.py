@@ -349,6 +349,14 @@ class LiggghtsSession:
         full["angular_momentum"][index] = self._pending_l[index]
         self.lib.set_motion(velocity=full["velocity"], angular_momentum=full["angular_momentum"])
 
+    def direct_access(self, on: bool | None = None) -> bool:
+        """Switch the direct views of LIGGGHTS's per-body arrays on or off (None: keep) and say
+        whether they are in use now (:meth:`LiggghtsLibrary.body_views`; off, every per-body
+        read and write goes through the coupling interface's copies)."""
+        if on is not None:
+            self.lib.use_views = bool(on)
+        return self.lib.body_views() is not None
+
     def command(self, line: str) -> None:
         """Pass one LIGGGHTS command through (diagnostics and tests)."""
         self.lib.command(line)

@@ -135,6 +135,49 @@ def test_every_body_quantity_is_read_and_spheres_match_liggghts_atoms(participan
         dem.write("fluid_force", np.array([[0.0] * 3, [math.nan] * 3, [0.0] * 3]))
 
 
+def test_direct_views_are_used_and_give_the_coupling_interfaces_values_bit_for_bit(tmp_path):
+    """The worker reads and writes fix multisphere's per-body arrays through direct views in
+    serial; a twin run with them off (every value through the coupling interface's copies)
+    gives the same bits over coupling steps with changing loads, a set_state and a stop."""
+    require_liggghts()
+    case = loads_case(SCENE)
+    rng = np.random.default_rng(7)
+    loads = [(rng.normal(scale=1e-2, size=(3, 3)), rng.normal(scale=1e-5, size=(3, 3))) for _ in range(6)]
+    runs = {}
+    for direct in (True, False):
+        dem = LiggghtsParticipant(tmp_path / f"dem_{direct}", timeout=60.0)
+        try:
+            dem.initialize(case)
+            assert dem._dem.call("direct_access", direct) is direct
+            dt = dem.substep_dt()
+            seen = []
+            for k, (force, torque) in enumerate(loads):
+                dem.write("fluid_force", force)
+                dem.write("fluid_torque", torque)
+                dem.advance((k + 1) * dt)
+                seen.append({name: dem.read(name) for name in BODY_READ})
+                if k == 2:
+                    state = dem.get_state()
+                    dem.advance(5 * dt)
+                    dem.set_state(state)
+                    seen.append({name: dem.read(name) for name in BODY_READ})
+            runs[direct] = seen
+        finally:
+            dem.finalize()
+    for step, (fast, copied) in enumerate(zip(runs[True], runs[False], strict=True)):
+        for name in BODY_READ:
+            assert _same(fast[name], copied[name]), (step, name)
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal bit for bit (arrays, or tuples / dicts of them)."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, tuple | list):
+        return isinstance(b, tuple | list) and len(a) == len(b) and all(map(_same, a, b))
+    return np.array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_loads_hold_until_written_again(participant):
     """An upward force equal to the weight holds the body; the load stays over later advances."""
     case = loads_case(_scene(_body("[0.45, 0.15, 0.5]", "[0.0, 0.0, 0.0]")))
