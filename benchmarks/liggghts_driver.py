@@ -38,6 +38,9 @@ from coupler.case import load_case  # noqa: E402
 from coupler.liggghts.participant import LiggghtsParticipant  # noqa: E402
 from coupler.liggghts.run import open_session  # noqa: E402
 
+#: The worker's busy poll after each answer tried in the last row (s).
+CHILD_SPIN = 2.0e-4
+
 
 def _time(call, repeats: int) -> float:
     """Mean wall time of ``call`` (ms), after one call not timed."""
@@ -117,6 +120,9 @@ def main() -> None:
             inside("copies")
             worker.call("direct_access", True)
             coupled_again = _time(coupling_step, repeats)
+            worker.set_child_spin(CHILD_SPIN)
+            child_spin = _time(coupling_step, repeats)
+            worker.set_child_spin(0.0)
             contact_force = _time(lambda: (dem._derived.pop("contact_force", None), dem.read("contact_force")),
                                   repeats)
         finally:
@@ -157,6 +163,7 @@ def main() -> None:
         ("  in the worker: write the motion into shared memory", split["copies"][2]),
         ("  driving overhead, views off", copies - step_batch),
         ("participant: coupling step, views on again (drift check)", coupled_again),
+        (f"participant: coupling step, worker polls {1e3 * CHILD_SPIN:g} ms before sleeping", child_spin),
         ("pickled calls: state (pose, velocities, mass, inertia)", old_state),
         ("pickled calls: motion (xcm, vcm, angmom)", old_motion),
         ("pickled calls: set_fluid_loads", old_write),

@@ -26,7 +26,8 @@ one line. Without an explicit limit it is sized from the measured time per DEM s
 
 Protocol (pickled tuples over a ``multiprocessing.connection.Connection``): the first
 message is ``(engine, args, kwargs, cwd)``; then ``("call", method, args, kwargs)`` ->
-``("ok", result)`` or ``("raise", type_name, message)``; ``("close",)`` -> ``("ok", None)``
+``("ok", result)`` or ``("raise", type_name, message)``; ``("spin", seconds)`` -> ``("ok", None)`` sets the child's
+busy poll after each answer; ``("close",)`` -> ``("ok", None)``
 and the child exits.
 """
 
@@ -153,6 +154,10 @@ def serve(conn: multiprocessing.connection.Connection, engine: str, args: tuple,
             message = conn.recv()
         except EOFError:
             break
+        if message[0] == "spin":
+            spin = max(0.0, float(message[1]))
+            conn.send(("ok", None))
+            continue
         if message[0] == "close":
             try:
                 if hasattr(obj, "close"):
@@ -337,6 +342,16 @@ class LiggghtsWorker:
         if kind in ("ExternalCodeError", "CaseError", "CouplerError"):
             raise ExternalCodeError(message) if kind == "ExternalCodeError" else CouplerError(message)
         raise CouplerError(f"LIGGGHTS worker: {kind}: {message}")
+
+    def set_child_spin(self, seconds: float) -> None:
+        """Let the child poll ``seconds`` without sleeping after each answer (this side unchanged).
+
+        A coupling step's next call then finds the child awake when it comes within that time;
+        the child burns the rest of the spin on its core when it does not."""
+        if self._closed:
+            raise ExternalCodeError("LIGGGHTS worker is closed")
+        self._send(("spin", float(seconds)))
+        self._answer(TIMEOUT_FLOOR, "setting its spin")
 
     def call(self, method: str, *args: Any, steps: int = 0, **kwargs: Any) -> Any:
         """Call ``method`` of the engine in the child and return its result.

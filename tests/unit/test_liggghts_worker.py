@@ -127,3 +127,12 @@ def test_the_worker_does_not_import_the_callers_main(tmp_path):
         assert dem.call("divide", 3.0, 2.0) == 1.5
         main = dem.call("main_module")
     assert main in ("<none>", "<string>", "-c")
+
+
+def test_the_child_spin_can_be_set_and_calls_still_answer(tmp_path):
+    """``set_child_spin`` is a message of its own: the calls around it answer as before."""
+    with _worker(tmp_path, spin=0.0) as dem:
+        dem.set_child_spin(1.0e-3)
+        assert [dem.call("divide", 3.0, k) for k in (1.0, 2.0)] == [3.0, 1.5]
+        dem.set_child_spin(0.0)
+        assert dem.call("divide", 1.0, 4.0) == 0.25
