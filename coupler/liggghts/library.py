@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import os
 import re
 from pathlib import Path
 
@@ -293,6 +294,10 @@ class LiggghtsLibrary:
         self._views: dict[str, FloatArray] | None = None
         self._len = (ctypes.c_int(), ctypes.c_int())
         self._use_views = True
+        # on several MPI ranks (mpirun's environment) the coupling interface is collective:
+        # every rank must make the same calls, so no rank takes the views
+        self._one_rank = int(os.environ.get("OMPI_COMM_WORLD_SIZE", "1") or 1) <= 1 and \
+            int(os.environ.get("PMI_SIZE", "1") or 1) <= 1
 
     # ------------------------------------------------------------------ commands
     def command(self, line: str) -> None:
@@ -357,14 +362,16 @@ class LiggghtsLibrary:
 
         They are fetched on the first call after a command and are valid until the next
         command (a ``run`` may reallocate or reorder the containers): never keep them.
-        None when the symbols are missing, :attr:`use_views` is off, or the bodies are not all
-        local and in tag order (``nbody == nbody_all == `` the largest tag, tags 1..N in
-        local order); then the coupling interface's copies are the way.
+        None when the symbols are missing, :attr:`use_views` is off, the process is one of
+        several MPI ranks (``OMPI_COMM_WORLD_SIZE`` or ``PMI_SIZE`` > 1: the copies are collective
+        calls, which every rank must make), or the bodies are not all local and in tag order
+        (``nbody == nbody_all ==`` the largest tag, tags 1..N in local order); then the coupling
+        interface's copies are the way.
         """
         if self._views is not None:
             return self._views or None
         self._views = {}
-        if not self.use_views or self._find_property is None or not self._handle.value:
+        if not (self.use_views and self._one_rank) or self._find_property is None or not self._handle.value:
             return None
         scalar = b"scalar-multisphere"
         counts = []
