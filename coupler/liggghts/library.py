@@ -20,7 +20,7 @@ What it does, and the facts of LIGGGHTS 3.8 it relies on (measured on Debian's b
   ``vcm``, ``angmom``, ``fcm``), after registering it as a pull property of
   the coupling fix (``FixCfdCoupling::add_pull_property``, again by mangled name, on the
   pointer that ``locate_coupling_fix`` returns);
-* the same per-body arrays without copies (:meth:`LiggghtsLibrary.body_views`): LIGGGHTS's
+* the same per-body arrays without copies (:meth:`LiggghtsLibrary.body_view`): LIGGGHTS's
   ``Properties::find_property`` (the look-up the coupling interface itself makes, called by its
   mangled name on an instance built here) returns the address of a ``fix multisphere`` per-body
   container (a ``double**`` whose rows are one contiguous block, in local body order), of
@@ -80,7 +80,7 @@ _FIND_PROPERTY = "_ZN9LAMMPS_NS10Properties13find_propertyEPKcS2_RiS3_"
 #: Bytes reserved for our own ``LAMMPS_NS::Properties`` object (it holds a vtable pointer,
 #: about twenty references of ``Pointers`` and a few fields: under 300 bytes).
 _PROPERTIES_BYTES = 1024
-#: Per-body vectors of ``fix multisphere`` that :meth:`LiggghtsLibrary.body_views` maps.
+#: Per-body vectors of ``fix multisphere`` that :meth:`LiggghtsLibrary.body_view` maps.
 VIEW_NAMES = ("xcm", "vcm", "angmom", "ex_space", "ey_space", "ez_space", "fcm", "dragforce_cm", "hdtorque_cm")
 
 _ERROR_RE = re.compile(r"^(ERROR(?: on proc \d+)?:.*)$")
@@ -290,8 +290,15 @@ class LiggghtsLibrary:
         self._constants: tuple[FloatArray, FloatArray] | None = None
         self._fluid_force: FloatArray | None = None
         self._fluid_torque: FloatArray | None = None
-        # direct views of the per-body arrays: None = not fetched since the last command
+        # direct views of the per-body arrays: None = not checked since the last command
         self._views: dict[str, FloatArray] | None = None
+        self._views_ok = False
+        self._n_bodies: int | None = None
+        self._view_cache: dict[str, FloatArray] = {}
+        # what the light check after a run compares: (n, address of the tags, of nbody, of
+        # nbody_all, view of the tags); None: the full check next
+        self._anchors: tuple[int, int, int, int, npt.NDArray[np.int32]] | None = None
+        self._tags_in_order: npt.NDArray[np.int32] | None = None
         self._len = (ctypes.c_int(), ctypes.c_int())
         self._use_views = True
         # on several MPI ranks (mpirun's environment) the coupling interface is collective:
@@ -303,6 +310,9 @@ class LiggghtsLibrary:
     def command(self, line: str) -> None:
         """Execute one LIGGGHTS command (an error aborts the process)."""
         self._views = None
+        self._n_bodies = None
+        self._view_cache = {}  # any command may delete or rebuild the fix: the full check next
+        self._anchors = None
         self._lib.lammps_command(self._handle, line.encode())
 
     def commands(self, text: str) -> None:
@@ -315,13 +325,19 @@ class LiggghtsLibrary:
     def file(self, path: str | Path) -> None:
         """Execute an input script file."""
         self._views = None
+        self._n_bodies = None
         self._lib.lammps_file(self._handle, str(path).encode())
 
     def run(self, n_steps: int, setup: bool = False) -> None:
         """Advance ``n_steps`` DEM steps; ``setup`` for the first run (full ``run N``)."""
         if n_steps < 1:
             return
-        self.command(f"run {int(n_steps)}" if setup else f"run {int(n_steps)} pre no post no")
+        # a run keeps the fix: the views' addresses hold unless bodies came or went (the light
+        # check of views_in_use)
+        self._views = None
+        self._n_bodies = None
+        line = f"run {int(n_steps)}" if setup else f"run {int(n_steps)} pre no post no"
+        self._lib.lammps_command(self._handle, line.encode())
 
     @property
     def n_atoms(self) -> int:
@@ -330,12 +346,15 @@ class LiggghtsLibrary:
 
     @property
     def n_bodies(self) -> int:
-        """Number of multisphere bodies (the largest body tag)."""
-        return int(self._maxtag_ms(self._handle))
+        """Number of multisphere bodies (the largest body tag; asked once after each command:
+        LIGGGHTS's ``liggghts_get_maxtag_ms`` costs about 10 us)."""
+        if self._n_bodies is None:
+            self._n_bodies = int(self._maxtag_ms(self._handle))
+        return self._n_bodies
 
     @property
     def use_views(self) -> bool:
-        """False: never use :meth:`body_views` (the coupling interface's copies only; the tests
+        """False: never use :meth:`body_view` (the coupling interface's copies only; the tests
         compare both ways)."""
         return self._use_views
 
@@ -356,53 +375,94 @@ class LiggghtsLibrary:
                                       ctypes.byref(len2))
         return int(address or 0), len1.value, len2.value
 
-    def body_views(self) -> dict[str, FloatArray] | None:
-        """Views (no copies) of the per-body vectors :data:`VIEW_NAMES` of ``fix multisphere``,
-        (N, 3) each in tag order, or None where they cannot be trusted.
+    def views_in_use(self) -> bool:
+        """Whether :meth:`body_view` gives views now (checked once after each command).
 
-        They are fetched on the first call after a command and are valid until the next
-        command (a ``run`` may reallocate or reorder the containers): never keep them.
-        None when the symbols are missing, :attr:`use_views` is off, the process is one of
+        False when the symbols are missing, :attr:`use_views` is off, the process is one of
         several MPI ranks (``OMPI_COMM_WORLD_SIZE`` or ``PMI_SIZE`` > 1: the copies are collective
         calls, which every rank must make), or the bodies are not all local and in tag order
         (``nbody == nbody_all ==`` the largest tag, tags 1..N in local order); then the coupling
         interface's copies are the way.
         """
         if self._views is not None:
-            return self._views or None
+            return self._views_ok
         self._views = {}
+        self._views_ok = False
         if not (self.use_views and self._one_rank) or self._find_property is None or not self._handle.value:
-            return None
+            return False
         scalar = b"scalar-multisphere"
-        counts = []
+        if self._anchors is not None:
+            # after a run (same fix): one look-up. A body added moves the largest tag (and may
+            # reallocate the containers), one removed lowers nbody or breaks the tag order;
+            # with neither, LIGGGHTS has not touched the containers' memory in serial
+            address, len1, _ = self._property("id_multisphere", scalar)
+            n, id_address, nbody_address, nbody_all_address, tags = self._anchors
+            if (address == id_address and len1 == n and ctypes.c_int.from_address(nbody_address).value == n
+                    and ctypes.c_int.from_address(nbody_all_address).value == n
+                    and np.array_equal(tags, self._tags_in_order)):
+                self._n_bodies = n
+                self._views = dict(self._view_cache)
+                self._views_ok = True
+                return True
+            self._anchors = None
+            self._view_cache = {}
+        counts, addresses = [], []
         for name in ("nbody", "nbody_all"):
             address, _, _ = self._property(name, scalar)
             if not address:
-                return None
+                return False
             counts.append(ctypes.c_int.from_address(address).value)
+            addresses.append(address)
         n = self.n_bodies
         if counts != [n, n] or n < 1:
-            return None
+            return False
         address, len1, len2 = self._property("id_multisphere", scalar)
         if not address or len1 != n or len2 != 1:
-            return None
+            return False
         tags = np.ctypeslib.as_array(ctypes.cast(address, ctypes.POINTER(ctypes.c_int)), shape=(n,))
-        if not np.array_equal(tags, np.arange(1, n + 1, dtype=tags.dtype)):
+        if self._tags_in_order is None or len(self._tags_in_order) != n:
+            self._tags_in_order = np.arange(1, n + 1, dtype=tags.dtype)
+        if not np.array_equal(tags, self._tags_in_order):
+            return False
+        self._anchors = (n, address, addresses[0], addresses[1], tags)
+        self._views_ok = True
+        return True
+
+    def body_view(self, name: str) -> FloatArray | None:
+        """A view (no copy) of the per-body vector ``name`` of ``fix multisphere`` (one of
+        :data:`VIEW_NAMES`), (N, 3) in tag order, or None where it cannot be trusted
+        (:meth:`views_in_use`).
+
+        Valid until the next command (a ``run`` may reallocate or reorder the containers):
+        never keep it. After a ``run`` that added and removed no body (the largest tag, the
+        body count and the tag order unchanged, the tags' block where it was) the views of
+        the run before are kept: in serial LIGGGHTS 3.8 reallocates the per-body containers
+        only when it adds a body (``Multisphere::add_body``); any other command drops them.
+        """
+        if not self.views_in_use():
             return None
-        views = {}
-        for name in VIEW_NAMES:
-            address, len1, len2 = self._property(name, b"vector-multisphere")
-            if not address or len1 != n or len2 != 3:
-                return None
-            first = ctypes.cast(address, ctypes.POINTER(ctypes.POINTER(ctypes.c_double)))[0]
-            views[name] = np.ctypeslib.as_array(first, shape=(n, 3))
-        self._views = views
-        return views
+        assert self._views is not None
+        view = self._views.get(name)
+        if view is not None:
+            return view
+        if name not in VIEW_NAMES:
+            return None
+        n = self.n_bodies
+        address, len1, len2 = self._property(name, b"vector-multisphere")
+        if not address or len1 != n or len2 != 3:
+            return None
+        first = ctypes.c_void_p.from_address(address).value
+        if not first:
+            return None
+        view = np.ctypeslib.as_array(ctypes.cast(first, ctypes.POINTER(ctypes.c_double)), shape=(n, 3))
+        self._view_cache[name] = view
+        self._views[name] = view
+        return view
 
     def _push(self, name: str, width: int, n: int) -> FloatArray:
-        views = self.body_views() if width == 3 else None
-        if views is not None and name in views and len(views[name]) == n:
-            return views[name].copy()
+        view = self.body_view(name) if width == 3 else None
+        if view is not None and len(view) == n:
+            return view.copy()
         buffer = np.zeros((max(n, 1), width))
         rows = (ctypes.POINTER(ctypes.c_double) * 1)(buffer.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
         pointer = ctypes.c_void_p(ctypes.addressof(rows))
@@ -432,9 +492,9 @@ class LiggghtsLibrary:
         data = np.ascontiguousarray(values, dtype=np.float64)
         if data.ndim != 2 or data.shape[1] != 3:
             raise ValueError(f"{name}: expected an (N, 3) array, got shape {data.shape}")
-        views = self.body_views()
-        if views is not None and name in views and data.shape == views[name].shape:
-            np.copyto(views[name], data)
+        view = self.body_view(name)
+        if view is not None and data.shape == view.shape:
+            np.copyto(view, data)
             return
         if name not in self._registered:
             fix = self._locate(self._handle)
@@ -523,9 +583,9 @@ class LiggghtsLibrary:
             raise ValueError(f"{name}: out must be a C-contiguous ({self.n_bodies}, 3) float64 array")
         if not len(out):
             return
-        views = self.body_views()
-        if views is not None and name in views:
-            np.copyto(out, views[name])
+        view = self.body_view(name)
+        if view is not None:
+            np.copyto(out, view)
             return
         self._to_of(name.encode(), b"vector-multisphere", self._handle, ctypes.byref(self._rows(out)), b"double")
 
@@ -643,6 +703,8 @@ class LiggghtsLibrary:
     def close(self) -> None:
         """Close the instance (flushes the log)."""
         self._views = None
+        self._view_cache = {}
+        self._anchors = None
         if self._handle.value:
             self._lib.lammps_close(self._handle)
             self._handle = ctypes.c_void_p()

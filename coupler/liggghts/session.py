@@ -351,11 +351,11 @@ class LiggghtsSession:
 
     def direct_access(self, on: bool | None = None) -> bool:
         """Switch the direct views of LIGGGHTS's per-body arrays on or off (None: keep) and say
-        whether they are in use now (:meth:`LiggghtsLibrary.body_views`; off, every per-body
+        whether they are in use now (:meth:`LiggghtsLibrary.views_in_use`; off, every per-body
         read and write goes through the coupling interface's copies)."""
         if on is not None:
             self.lib.use_views = bool(on)
-        return self.lib.body_views() is not None
+        return self.lib.views_in_use()
 
     def command(self, line: str) -> None:
         """Pass one LIGGGHTS command through (diagnostics and tests)."""
