@@ -9,8 +9,9 @@ What the orchestrator pays per coupling step of one DEM step, through the worker
   comparison;
 * the DEM step alone (a batch of ``run N pre no post no``);
 * the participant's coupling step with the direct views of LIGGGHTS's per-body arrays off
-  (every read and write through the coupling interface's copies, as before the views), for
-  comparison in the same run.
+  (every read and write through the coupling interface's copies, as before the views), and
+  with the worker polling 0.2 ms after each answer before it sleeps, for comparison: the
+  three in turn over five rounds, medians reported.
 
 The last line is ``RESULT liggghts_driver_ms_per_step=<ms>``: the driving overhead of one
 coupling step, i.e. the participant's full coupling step minus the DEM step (batch), both
@@ -40,6 +41,8 @@ from coupler.liggghts.run import open_session  # noqa: E402
 
 #: The worker's busy poll after each answer tried in the last row (s).
 CHILD_SPIN = 2.0e-4
+#: Rounds of the views-on / views-off / spin comparison (medians are reported).
+ROUNDS = 5
 
 
 def _time(call, repeats: int) -> float:
@@ -111,18 +114,25 @@ def main() -> None:
             read_motion = _time(read_fresh, repeats)
             if not worker.call("direct_access"):
                 print("note: the direct views of LIGGGHTS's per-body arrays are not in use")
-            worker.call("exchange_timings")
-            coupled = _time(coupling_step, repeats)
-            inside("coupled")
-            worker.call("direct_access", False)
-            worker.call("exchange_timings")
-            copies = _time(coupling_step, repeats)
-            inside("copies")
-            worker.call("direct_access", True)
-            coupled_again = _time(coupling_step, repeats)
-            worker.set_child_spin(CHILD_SPIN)
-            child_spin = _time(coupling_step, repeats)
+            # views on, views off and the child's spin in turn, ROUNDS times: the medians (the
+            # worker's `run 1` swings by tenths of a millisecond from one batch to the next)
+            per_round = max(repeats // ROUNDS, 1)
+            times: dict[str, list[float]] = {"coupled": [], "copies": [], "spin": []}
+            sums = {"coupled": [0.0, 0.0, 0.0, 0], "copies": [0.0, 0.0, 0.0, 0]}
+            for _ in range(ROUNDS):
+                for label, views, spin in (("coupled", True, 0.0), ("copies", False, 0.0), ("spin", True, CHILD_SPIN)):
+                    worker.call("direct_access", views)
+                    worker.set_child_spin(spin)
+                    worker.call("exchange_timings")
+                    times[label].append(_time(coupling_step, per_round))
+                    if label in sums:
+                        got = worker.call("exchange_timings")
+                        sums[label] = [a + b for a, b in zip(sums[label], got, strict=True)]
             worker.set_child_spin(0.0)
+            worker.call("direct_access", True)
+            for label, (load_s, run_s, read_s, count) in sums.items():
+                split[label] = tuple(1e3 * v / max(count, 1) for v in (load_s, run_s, read_s))
+            coupled, copies, child_spin = (float(np.median(times[k])) for k in ("coupled", "copies", "spin"))
             contact_force = _time(lambda: (dem._derived.pop("contact_force", None), dem.read("contact_force")),
                                   repeats)
         finally:
@@ -151,7 +161,7 @@ def main() -> None:
         ("participant: write fluid_force + fluid_torque (kept here)", write_only),
         ("participant: read position, quaternion, velocity, omega", read_motion),
         ("participant: read contact_force (asks the worker)", contact_force),
-        ("participant: coupling step (write, advance 1, read)", coupled),
+        ("participant: coupling step (write, advance 1, read), median", coupled),
         ("  in the worker: apply the loads", split["coupled"][0]),
         ("  in the worker: run 1 pre no post no", split["coupled"][1]),
         ("  in the worker: write the motion into shared memory", split["coupled"][2]),
@@ -162,7 +172,6 @@ def main() -> None:
         ("  in the worker: run 1 pre no post no", split["copies"][1]),
         ("  in the worker: write the motion into shared memory", split["copies"][2]),
         ("  driving overhead, views off", copies - step_batch),
-        ("participant: coupling step, views on again (drift check)", coupled_again),
         (f"participant: coupling step, worker polls {1e3 * CHILD_SPIN:g} ms before sleeping", child_spin),
         ("pickled calls: state (pose, velocities, mass, inertia)", old_state),
         ("pickled calls: motion (xcm, vcm, angmom)", old_motion),
