@@ -8,6 +8,12 @@ run ends "ok" with non-finite results (everything written before stays on disk).
 with their neighbour lists and contact histories) so that ``coupler validate`` and
 ``coupler run`` refuse a case that cannot fit this machine in well under a second, with
 both numbers.
+
+``check_fixed_dt`` refuses a fixed ``time.dt`` above the stable step that the physics of the
+case allows from the start: ``time.cfl`` times the smallest of the advective limit for the
+fastest speed the scene is given or makes (initial velocity, inflow, the free-fall speed
+``sqrt(2 g h)`` of the water column), the viscous, gravity and capillary limits, as the native
+fluid's ``stable_dt`` rule. It runs before the run folder exists, for every fluid engine.
 """
 
 from __future__ import annotations
@@ -27,6 +33,9 @@ __all__ = [
     "NonFiniteStateError",
     "check_finite",
     "MemoryEstimate",
+    "check_fixed_dt",
+    "fixed_dt_limit",
+    "speed_scale",
     "estimate_memory",
     "memory_limit",
     "check_memory",
@@ -223,3 +232,94 @@ def check_memory(case: Any, estimate: MemoryEstimate | None = None) -> MemoryEst
             "(COUPLER_MEMORY_LIMIT overrides)"
         )
     return est
+
+
+def speed_scale(case: Any) -> tuple[float, str]:
+    """Fastest speed (m/s) the scene starts with or makes, and what it is.
+
+    The largest of: the initial velocity, the free-fall speed ``sqrt(2 |g| h)`` of the deepest
+    water column (free surface: ``fluid.water_depth`` or the height of ``fluid.water_region``),
+    each inflow's speed (``velocity``, or the largest discharge over its wet face: the whole
+    face, or width x ``depth`` with a free surface); at least 1 mm/s.
+    """
+    from coupler.case import FACES
+
+    fluid = case.fluid
+    speeds = [(float(np.linalg.norm(fluid.initial_velocity)), "the initial velocity")]
+    g = float(np.linalg.norm(case.domain.gravity))
+    depth = max([fluid.water_depth or 0.0]
+                + [(fluid.water_region.upper[2] - fluid.water_region.lower[2]) if fluid.water_region else 0.0])
+    if fluid.free_surface and depth > 0:
+        speeds.append((math.sqrt(2.0 * g * depth), f"free fall of the {depth:.3g} m water column"))
+    for face in FACES:
+        b = case.boundaries.face(face)
+        if b.type != "inflow":
+            continue
+        if b.velocity is not None:
+            speeds.append((float(b.velocity), f"the {face} inflow"))
+            continue
+        normal = "xyz".index(face[0])
+        sizes = [case.domain.size[a] for a in range(3) if a != normal]
+        area = sizes[0] * sizes[1]
+        if b.depth is not None and fluid.free_surface:
+            area = area / case.domain.size[2] * b.depth  # side face: width x depth
+        q = max(row[1] for row in b.hydrograph) if b.hydrograph else float(b.discharge or 0.0)
+        speeds.append((q / area, f"the {face} inflow"))
+    speed, what = max(speeds, key=lambda item: item[0])
+    return (speed, what) if speed >= 1e-3 else (1e-3, "the 1 mm/s floor")
+
+
+def fixed_dt_limit(case: Any) -> tuple[float, str]:
+    """The largest stable fixed step (s) the physics allows from the start, and which limit binds.
+
+    ``time.cfl`` times the smallest of: the advective limit ``h_min / speed`` (:func:`speed_scale`;
+    a Courant number ``dt speed / h_min`` of ``time.cfl``), the viscous ``1 / (2 nu_max sum 1/h^2)``
+    (the larger phase viscosity with a free surface), the gravity ``sqrt(h_min / |g|)`` and the
+    capillary ``sqrt((rho_w + rho_a) h^3 / (4 pi sigma))`` limits, as
+    :meth:`coupler.native.fluid.FluidModel.stable_dt`.
+    """
+    fluid = case.fluid
+    shape = np.asarray(case.domain.shape)
+    spacing = np.asarray(case.domain.size, dtype=float) / shape
+    active = [a for a in range(3) if shape[a] > 1] or [0, 1, 2]
+    h_min = float(min(spacing[a] for a in active))
+    speed, what = speed_scale(case)
+    limits = [(h_min / speed, f"advective limit for {speed:.3g} m/s ({what}) on {h_min:.3g} m cells")]
+    nu = float(case.fluids.water.viscosity)
+    if fluid.free_surface:
+        nu = max(nu, float(case.fluids.air.viscosity))
+    viscous = 1.0 / (2.0 * nu * sum(1.0 / spacing[a] ** 2 for a in active))
+    limits.append((viscous, f"viscous limit for nu = {nu:.3g} m2/s"))
+    g = float(np.linalg.norm(case.domain.gravity))
+    if g > 0.0:
+        limits.append((math.sqrt(h_min / g), f"gravity limit sqrt(h / g) on {h_min:.3g} m cells"))
+    if fluid.surface_tension > 0.0:
+        rho_sum = case.fluids.water.density + case.fluids.air.density
+        limits.append((math.sqrt(rho_sum * h_min**3 / (4.0 * math.pi * fluid.surface_tension)), "capillary limit"))
+    dt, which = min(limits, key=lambda item: item[0])
+    return float(case.time.cfl) * dt, which
+
+
+def check_fixed_dt(case: Any) -> None:
+    """Refuse a fixed ``time.dt`` above :func:`fixed_dt_limit` (one line with the Courant number and the limit).
+
+    Raises
+    ------
+    CaseError
+        ``time.dt: the fixed step 0.05 s exceeds the stable step 0.007826 s (time.cfl 0.5 x the
+        advective limit for 1.6 m/s (free fall of the 0.13 m water column) on 0.025 m cells); its
+        Courant number is 3.19 (limit 0.5); ...``.
+    """
+    if case.fluid is None or case.time.dt is None:
+        return
+    dt = float(case.time.dt)
+    limit, which = fixed_dt_limit(case)
+    if dt > limit * (1.0 + 1e-9):
+        spacing = np.asarray(case.domain.size, dtype=float) / np.asarray(case.domain.shape)
+        speed, _ = speed_scale(case)
+        courant = dt * speed / float(np.min(spacing))
+        raise CaseError(
+            f"{case.source_path}: time.dt: the fixed step {dt:.4g} s exceeds the stable step {limit:.4g} s "
+            f"(time.cfl {case.time.cfl:g} x the {which}); its Courant number is {courant:.3g} "
+            f"(limit {case.time.cfl:g}); lower time.dt or leave it unset (adaptive)"
+        )

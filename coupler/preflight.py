@@ -1,7 +1,8 @@
 """The cheap checks :func:`coupler.runner.run_case` makes before the run folder exists.
 
 A refusal here leaves nothing behind, so a corrected case reruns without ``--force``:
-the memory estimate, the external programs the chosen engines need, and the native DEM's
+the memory estimate, a fixed ``time.dt`` above the stable step the physics allows
+(:func:`coupler.checks.check_fixed_dt`), the external programs the chosen engines need, and the native DEM's
 initial state (overlaps beyond 1 % of the smaller radius, grains outside the domain or in
 a wall, the DEM step and the step count), which is built once more by the engine itself.
 """
@@ -12,7 +13,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from coupler.checks import check_memory
+from coupler.checks import check_fixed_dt, check_memory
 from coupler.errors import CaseError, ExternalCodeError
 
 __all__ = ["preflight", "CHECKS", "MAX_DEM_STEPS"]
@@ -68,6 +69,8 @@ CHECKS: dict[str, Callable[[Any], None]] = {"openfoam": _openfoam, "liggghts": _
 def preflight(case: Any) -> None:
     """Run every cheap check of ``case``'s engines; raise the first refusal (one line)."""
     check_memory(case)
+    if case.has_fluid:
+        check_fixed_dt(case)  # a fixed time.dt above the physics' stable step, on every fluid engine
     if case.has_fluid and case.coupling.fluid_engine == "openfoam":
         CHECKS["openfoam"](case)
     if case.has_grains:

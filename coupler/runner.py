@@ -44,9 +44,6 @@ ENGINES: dict[tuple[str | None, str | None], str] = {
     for dem in (None, "native", "liggghts")
     if (fluid, dem) != (None, None)
 }
-# OpenFOAM-only scenes still run the solver on its own clock (its time folders are the output);
-# the participant path (FoamParticipant(coupled=False) through the loop) works but is not the default yet.
-ENGINES[("openfoam", None)] = "coupler.foam.run:run_foam"
 
 
 def engine_for(case: Case) -> Callable[[Case, Path], dict[str, Any]]:

@@ -19,9 +19,10 @@ Time-step policy
   against the fluid's limit). Grains without contacts (``h = inf``) take the fluid step.
 * **Output**: frames at ``j * output.interval`` and at ``time.end``. The DEM step ``h`` is
   shortened so that the interval is a whole number of DEM steps; a fluid-only step is shortened
-  to land on the output time; a coupled step takes at most the DEM steps left to the output
-  time, so frames fall on it (a ``time.end`` that is not a whole number of intervals ends at the
-  DEM step at or after it).
+  to land on the output time (a fluid with its own clock, OpenFOAM fluid-only, is advanced once
+  per output interval and takes its own steps: ``FluidParticipant.own_clock``); a coupled step
+  takes at most the DEM steps left to the output time, so frames fall on it (a ``time.end``
+  that is not a whole number of intervals ends at the DEM step at or after it).
 
 Results follow the same contract on every pairing (``results.h5``: ``backend`` =
 ``"<fluid>+<dem>"`` for coupled runs, the engine's name otherwise; ``vtk/grains.pvd`` with
@@ -68,7 +69,7 @@ def make_fluid(case: Any, out_dir: Path, coupled: bool) -> FluidParticipant:
     if engine == "openfoam":
         from coupler.foam.participant import FoamParticipant
 
-        return FoamParticipant(out_dir / "openfoam", coupled=coupled, timeout=case.coupling.timeout)
+        return FoamParticipant(out_dir, coupled=coupled, timeout=case.coupling.timeout)
     raise CaseError(f"{case.source_path}: coupling.fluid: unknown engine {engine!r} (valid: native, openfoam)")
 
 
@@ -356,6 +357,13 @@ class Simulation:
             self.coupling.step(dt)
             h = self.dem.substep_dt()
             self.last_substeps = int(round(dt / h)) if math.isfinite(h) else 1
+        elif self.fluid is not None and self.fluid.own_clock:
+            # the engine steps on its own clock to the output time (one advance per interval);
+            # a fixed time.dt is still held to the fluid's limit at every output time
+            if self.case.time.dt is not None:
+                self.fluid_dt()
+            dt = to_output
+            self.fluid.advance(dt)
         elif self.fluid is not None:
             dt = self.fluid_dt()
             dt = min(dt, to_output) if to_output > 1e-12 * dt else dt

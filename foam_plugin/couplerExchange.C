@@ -328,6 +328,23 @@ void Foam::functionObjects::couplerExchange::applySolid
         return it == meta.end() ? -1 : std::atoi(it->second.c_str());
     };
     auto dtIter = meta.find("deltaT");
+    auto untilIter = meta.find("until");
+    hasUntil_ = false;
+    untilDeltaT_ = -1;
+    if (untilIter != meta.end())
+    {
+        const double until = std::strtod(untilIter->second.c_str(), nullptr);
+        if (!std::isfinite(until) || !(until > mesh_.time().value()))
+        {
+            FatalError.throwExceptions(false);
+            FatalErrorInFunction
+                << "coupler exchange: SOLID asks to step until " << untilIter->second.c_str()
+                << " (must be a finite time after " << mesh_.time().value() << " s)"
+                << exit(FatalError);
+        }
+        hasUntil_ = true;
+        until_ = until;
+    }
     if (dtIter != meta.end())
     {
         const double dt = std::strtod(dtIter->second.c_str(), nullptr);
@@ -338,8 +355,21 @@ void Foam::functionObjects::couplerExchange::applySolid
                 << "coupler exchange: SOLID asks for deltaT " << dtIter->second.c_str()
                 << " (must be a finite number > 0 s)" << exit(FatalError);
         }
-        // No adjustment to write times: the step is exactly what was asked.
-        const_cast<Time&>(mesh_.time()).setDeltaT(dt, false);
+        if (hasUntil_)
+        {
+            untilDeltaT_ = dt;  // the fixed step of the until-stepping
+        }
+        else
+        {
+            // No adjustment to write times: the step is exactly what was asked.
+            const_cast<Time&>(mesh_.time()).setDeltaT(dt, false);
+        }
+    }
+    if (hasUntil_)
+    {
+        Time& runTime = const_cast<Time&>(mesh_.time());
+        const scalar dt = untilDeltaT_ > 0 ? untilDeltaT_ : runTime.deltaTValue();
+        runTime.setDeltaT(landing(runTime.value(), dt), false);
     }
     // Sparse: count m, then m local cell indices (int64), m alpha, m Us, and
     // (meta "density 1") m solid densities [kg/m3], (meta "limit 1") m
@@ -453,7 +483,10 @@ Foam::functionObjects::couplerExchange::couplerExchange
     sendSeconds_(0),
     token_(),
     outputFields_(),
-    gravity_(Zero)
+    gravity_(Zero),
+    hasUntil_(false),
+    until_(0),
+    untilDeltaT_(-1)
 {
     read(dict);
 
@@ -611,11 +644,53 @@ bool Foam::functionObjects::couplerExchange::read(const dictionary& dict)
 }
 
 
+Foam::scalar Foam::functionObjects::couplerExchange::landing
+(
+    scalar t,
+    scalar dt
+) const
+{
+    // the last step before until_ ends on it (no sliver step after it)
+    return t + dt*(1 + 1e-6) >= until_ ? until_ - t : dt;
+}
+
+
+bool Foam::functionObjects::couplerExchange::adjustTimeStep()
+{
+    // Called at the end of Time::adjustDeltaT (adjustTimeStep yes): the
+    // solver's Courant step, shortened where it would pass until_.
+    if (hasUntil_ && !stopped_ && !ended_)
+    {
+        Time& runTime = const_cast<Time&>(mesh_.time());
+        const scalar dt = runTime.deltaTValue();
+        const scalar capped = landing(runTime.value(), dt);
+        if (capped < dt)
+        {
+            runTime.setDeltaT(capped, false);
+        }
+    }
+    return true;
+}
+
+
 bool Foam::functionObjects::couplerExchange::execute()
 {
     if (stopped_ || ended_)
     {
         return true;
+    }
+    if (hasUntil_)
+    {
+        Time& runTime = const_cast<Time&>(mesh_.time());
+        const scalar t = runTime.value();
+        const scalar dt = untilDeltaT_ > 0 ? untilDeltaT_ : runTime.deltaTValue();
+        if (t < until_ - 1e-9*dt)
+        {
+            // not there yet: the next step, no exchange
+            runTime.setDeltaT(landing(t, dt), false);
+            return true;
+        }
+        hasUntil_ = false;  // reached: send the state, wait for the next order
     }
     const auto t0 = std::chrono::steady_clock::now();
     const double stepSeconds = std::chrono::duration<double>(t0 - lastReturn_).count();

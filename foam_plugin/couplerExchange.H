@@ -27,6 +27,12 @@ Description
     (reply FIELDS_DATA with the outputFields of every local cell: the cell
     fields an orchestrator reads at its output times only).
 
+    The SOLID meta may instead carry "until <t>" (a fluid-only run: one
+    exchange per output interval): OpenFOAM then takes its own steps --
+    adjustTimeStep with maxCo, or the fixed step "deltaT <s>" when the meta
+    has one -- without exchanging, each step shortened where it would pass
+    t (adjustTimeStep() and execute()), and sends STATE once it reaches t.
+
     resetForce [N] (sparse, the cells with alpha.solid > 0) is the momentum
     the couplerSolidReset fvOption took out in the step just taken.
 
@@ -104,6 +110,13 @@ class couplerExchange
     word token_;
     wordList outputFields_;
     vector gravity_;
+    //- Fluid-only stepping: exchange only once time reaches until_
+    bool hasUntil_;
+    scalar until_;
+    //- Fixed step of the until-stepping (<= 0: OpenFOAM's adaptive step)
+    scalar untilDeltaT_;
+    //- The step dt from time t, shortened to land on until_
+    scalar landing(scalar t, scalar dt) const;
 
     tmp<volScalarField> fluidDensity() const;
     scalar nuFluid_;
@@ -129,6 +142,7 @@ public:
 
     virtual bool read(const dictionary& dict);
     virtual bool execute();
+    virtual bool adjustTimeStep();
     virtual bool write();
     virtual bool end();
 };

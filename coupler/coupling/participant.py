@@ -302,6 +302,10 @@ class FluidParticipant(Participant):
 
     readable = FLUID_READ
     writable = FLUID_WRITE
+    #: True when, in a fluid-only run, ``advance(dt)`` takes the engine's own steps (its own
+    #: Courant rule, or the fixed ``time.dt``) to ``time + dt``: the loop then asks for one
+    #: advance per output interval instead of one per step (OpenFOAM fluid-only).
+    own_clock: bool = False
 
     @abc.abstractmethod
     def lattices(self) -> dict[str, Lattice]:

@@ -34,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.case import Case
+from coupler.checks import check_fixed_dt, speed_scale
 from coupler.errors import CaseError
 from coupler.foam.dictionary import Dimensions, FoamFile, Quoted, read_foam_file, write_foam_file
 from coupler.foam.fields import DIMENSIONLESS, FoamField, write_field
@@ -42,7 +43,6 @@ from coupler.foam.runner import set_decomposition
 
 __all__ = [
     "TEMPLATES",
-    "MAX_FIXED_DT_COURANT",
     "FoamCase",
     "bed_cells",
     "seal_open_faces_below_bed",
@@ -368,15 +368,6 @@ def _with_enclosed_pockets(grid: BoxGrid, bed: npt.NDArray[np.int64]) -> npt.NDA
     return np.flatnonzero(~fluid).astype(np.int64)
 
 
-#: Largest Courant number accepted for a fixed time step (explicit VOF/PIMPLE is unstable above).
-MAX_FIXED_DT_COURANT = 1.0
-
-
-def _speed_scale(case: Case) -> float:
-    """Largest velocity (m/s) the scene starts with or is driven by: initial, inflow, free fall."""
-    return _first_time_step(case, BoxGrid.from_domain(case.domain), speed_only=True)
-
-
 def seal_open_faces_below_bed(case: Case, grid: BoxGrid, bed: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     """Add to the bed the cells next to inflow and outflow faces that lie below the top of the bed.
 
@@ -400,32 +391,9 @@ def seal_open_faces_below_bed(case: Case, grid: BoxGrid, bed: npt.NDArray[np.int
     return _with_enclosed_pockets(grid, np.union1d(bed, np.concatenate(extra)).astype(np.int64))
 
 
-def _first_time_step(case: Case, grid: BoxGrid, speed_only: bool = False) -> float:
-    """A first dt (s) inside the CFL limit for the velocity scales of the scene (or that scale, m/s)."""
-    fluid = case.fluid
-    assert fluid is not None
-    speeds = [float(np.linalg.norm(fluid.initial_velocity))]
-    g = float(np.linalg.norm(case.domain.gravity))
-    depth = max([fluid.water_depth or 0.0] + [
-        (fluid.water_region.upper[2] - fluid.water_region.lower[2]) if fluid.water_region else 0.0])
-    if fluid.free_surface and depth > 0:
-        speeds.append(math.sqrt(2.0 * g * depth))  # free-fall speed of the water column
-    for face in FACES:
-        b = case.boundaries.face(face)
-        if b.type == "inflow":
-            if b.velocity is not None:
-                speeds.append(b.velocity)
-            else:
-                normal = "xyz".index(face[0])
-                sizes = [case.domain.size[a] for a in range(3) if a != normal]
-                area = sizes[0] * sizes[1]
-                if b.depth is not None and fluid.free_surface:
-                    area = area / case.domain.size[2] * b.depth  # side face: width x depth
-                q = max(row[1] for row in b.hydrograph) if b.hydrograph else float(b.discharge or 0.0)
-                speeds.append(q / area)
-    scale = max(max(speeds), 1e-3)
-    if speed_only:
-        return scale
+def _first_time_step(case: Case, grid: BoxGrid) -> float:
+    """A first dt (s) inside the CFL limit for the fastest speed of the scene (:func:`coupler.checks.speed_scale`)."""
+    scale, _ = speed_scale(case)
     dt = case.time.cfl * float(np.min(grid.spacing)) / scale
     if case.time.max_dt is not None:
         dt = min(dt, case.time.max_dt)
@@ -505,11 +473,7 @@ def write_foam_case(
     assert isinstance(body, dict)
     fixed_dt = case.time.dt is not None
     if fixed_dt:
-        courant = float(case.time.dt) * _speed_scale(case) / float(np.min(grid.spacing))
-        if courant > MAX_FIXED_DT_COURANT:
-            raise CaseError(f"{case.source_path}: time.dt: {case.time.dt:g} s gives a Courant number of "
-                            f"{courant:.3g} > {MAX_FIXED_DT_COURANT:g} for {_speed_scale(case):.3g} m/s on "
-                            f"{np.min(grid.spacing):g} m cells; lower it or leave dt unset (adaptive)")
+        check_fixed_dt(case)  # the rule of every fluid engine (also checked before the run folder exists)
     body["application"] = solver
     body["endTime"] = float(case.time.end)
     body["deltaT"] = float(case.time.dt) if fixed_dt else _first_time_step(case, grid)
@@ -640,6 +604,7 @@ def write_coupling(
     function_object: dict[str, Any],
     reset: str | None = "blend",
     rho_solid: float | None = None,
+    orchestrated: bool = True,
 ) -> None:
     """Wire the coupler plugin into a written case: the orchestrator drives every step.
 
@@ -671,6 +636,11 @@ def write_coupling(
     rho_solid
         Density of a solid cell without its own ``rho.solid`` (kg/m3; default ``grains.density``
         or 2650).
+    orchestrated
+        False (a fluid-only run on OpenFOAM's own clock): the case keeps its own stepping
+        (``adjustTimeStep`` with ``maxCo = time.cfl``, or the fixed ``time.dt``) and its time
+        folders every ``output.interval``; the orchestrator asks for a state once per output
+        interval (``until`` in the SOLID meta) and ends the solver with STOP.
     """
     path = foam_case.path
     control_path = path / "system" / "controlDict"
@@ -679,9 +649,10 @@ def write_coupling(
     assert isinstance(body, dict)
     body["libs"] = [Quoted(str(Path(plugin).resolve()))]
     body["functions"] = {"coupler": function_object}
-    body["adjustTimeStep"] = "no"
-    body["writeControl"] = "timeStep"
-    body["writeInterval"] = 1_000_000_000
+    if orchestrated:
+        body["adjustTimeStep"] = "no"
+        body["writeControl"] = "timeStep"
+        body["writeInterval"] = 1_000_000_000
     body["endTime"] = ORCHESTRATED_END_TIME
     body["timePrecision"] = 12
     body["writeFormat"] = "binary"

@@ -278,6 +278,9 @@ class FoamExchange:
         self.rejected = 0
         self._process: subprocess.Popen[Any] | None = None
         self._log: Path | None = None
+        self._log_watch = False
+        self._log_size = -1
+        self._log_grew_at = 0.0
         self._ranks: list[_Rank] = []
         self._geometry: FoamGeometry | None = None
         self._sparse: set[str] = set()
@@ -360,6 +363,30 @@ class FoamExchange:
         self._process = process
         self._log = Path(log_path) if log_path is not None else None
 
+    def watch_log(self, on: bool) -> None:
+        """While on, a solver log that grew within the timeout keeps a wait alive.
+
+        For waits that span many OpenFOAM steps (``send_solid(..., until=t)``): the solver
+        writes its log every step, so a log silent for ``timeout`` seconds means a dead, hung
+        or stopped solver (SIGSTOP), reported as silence.
+        """
+        self._log_watch = bool(on) and self._log is not None
+        self._log_size = -1
+        self._log_grew_at = time.monotonic()
+
+    def _deadline_passed(self, deadline: float) -> bool:
+        """The wait's deadline passed, and (when the log is watched) the log did not grow within the timeout."""
+        now = time.monotonic()
+        if self._log_watch and self._log is not None:
+            try:
+                size = self._log.stat().st_size
+            except OSError:
+                size = -1
+            if size != self._log_size:
+                self._log_size, self._log_grew_at = size, now
+            return now - self._log_grew_at > self.timeout
+        return now > deadline
+
     # -- waiting ------------------------------------------------------------------------------
 
     def _check_process(self) -> None:
@@ -384,7 +411,7 @@ class FoamExchange:
                 k = sock.recv_into(view[got:], n - got)
             except TimeoutError:
                 self._check_process()
-                if time.monotonic() > deadline:
+                if self._deadline_passed(deadline):
                     raise self._silent(what) from None
                 continue
             except ConnectionResetError:
@@ -414,7 +441,7 @@ class FoamExchange:
                     spins += 1
                     if spins % 64 == 0:
                         self._check_process()
-                    if waited > self.timeout:
+                    if waited > self.timeout and self._deadline_passed(start + self.timeout):
                         self._check_process()
                         raise self._silent(what) from None
                     if self._watch is not None and self._watch.active:
@@ -572,7 +599,7 @@ class FoamExchange:
 
     def send_solid(self, alpha: npt.ArrayLike, solid_velocity: npt.ArrayLike,
                    solid_density: npt.ArrayLike | None = None, solid_limit: npt.ArrayLike | None = None,
-                   delta_t: float | None = None) -> None:
+                   delta_t: float | None = None, until: float | None = None) -> None:
         """Send the solid of the next step to every rank.
 
         Parameters
@@ -591,6 +618,12 @@ class FoamExchange:
         delta_t : float, optional
             Size of the next step [s]: OpenFOAM applies it with ``Time::setDeltaT`` before the
             step (the case must run with ``adjustTimeStep no``). None keeps OpenFOAM's step.
+            With ``until``: the fixed step of the stepping to ``until``.
+        until : float, optional
+            Let OpenFOAM step on its own to this time [s] without exchanging (its adaptive
+            Courant step, or ``delta_t`` when given; the last step shortened to land on it),
+            then send its state (a fluid-only run: one exchange per output interval). While it
+            steps, a log that keeps growing counts as a live peer (:meth:`watch_log`).
 
         Notes
         -----
@@ -618,6 +651,10 @@ class FoamExchange:
             if not (math.isfinite(delta_t) and delta_t > 0):
                 raise CouplerError(f"send_solid: delta_t must be a finite number > 0 s, got {delta_t}")
             meta.append(f"deltaT {float(delta_t)!r}")
+        if until is not None:
+            if not math.isfinite(until):
+                raise CouplerError(f"send_solid: until must be a finite time, got {until}")
+            meta.append(f"until {float(until)!r}")
         meta.append(f"density {int(rho_s is not None)} limit {int(limit is not None)}")
         # Sparse: count, local cell indices, alpha, Us of the cells with alpha > 0 (the others are fluid).
         for rank in self._ranks:

@@ -20,10 +20,17 @@ One advance, ``advance(dt)``:
    projection of its reset prediction does (direct forcing, Uhlmann 2005); after every
    corrector the limit cells are reset to ``Us`` again.
 
-A fluid-only participant (``coupled=False``) takes the same single steps of the orchestrator's
-``dt`` (the loop's step comes from :meth:`stable_dt`, the rule of the native fluid), with no
-reset fvOption and the fixed bed cut out of the mesh as in ``coupler.foam.run``. The time reached
-is ``time + dt`` in floating point, as OpenFOAM adds it (``Time::operator++``).
+A fluid-only participant (``coupled=False``) runs on OpenFOAM's own clock
+(:attr:`own_clock`): ``advance(dt)`` sends ``until time + dt`` and OpenFOAM takes its own steps
+there without exchanging -- ``adjustTimeStep`` with ``maxCo = maxAlphaCo = time.cfl``, or the
+fixed ``time.dt`` -- the last one shortened to land on it, then sends its state once. The loop
+asks for one advance per output interval, so a fluid-only run costs one round trip per frame
+instead of one per step. OpenFOAM keeps writing its own time folders every ``output.interval``
+(``phi`` included; reconstructed at the end on several ranks), there is no reset fvOption and
+the fixed bed is cut out of the mesh (a staircase of whole cells). While OpenFOAM steps, a
+solver log that keeps growing counts as alive (:meth:`FoamExchange.watch_log`), so a stopped or
+hung solver is reported after ``coupling.timeout`` of silence whatever the interval. A speed
+above ``fluid.max_velocity`` at an output time ends the run (a blow-up; frames kept).
 
 The cell fields the loop reads at output times only (``pressure``, ``alpha_water``, ``nu_t``)
 are pulled on demand (a FIELDS message, one round trip), so the per-step message stays small.
@@ -142,6 +149,8 @@ class FoamParticipant(FluidParticipant):
                  plugin: str | os.PathLike[str] | None = None, timeout: float | None = None) -> None:
         self.work_dir = Path(work_dir).resolve()
         self.coupled = bool(coupled)
+        self.own_clock = not self.coupled
+        self.max_speed = 0.0
         self._plugin = Path(plugin) if plugin is not None else None
         self._timeout = timeout
         self.time = 0.0
@@ -254,7 +263,8 @@ class FoamParticipant(FluidParticipant):
         reset = None
         if self.coupled:
             reset = {"auto": "field", "limit": "limit", "blend": "blend"}[self.case.coupling.reset]
-        write_coupling(self.foam_case, self.case, plugin=self._plugin, function_object=entry, reset=reset)
+        write_coupling(self.foam_case, self.case, plugin=self._plugin, function_object=entry, reset=reset,
+                       orchestrated=not self.own_clock)
 
     def _start_solver(self) -> None:
         """Start the solver in its own process group, attach the exchange, accept every rank."""
@@ -350,6 +360,8 @@ class FoamParticipant(FluidParticipant):
             self.case.coupling.reset == "auto" else None
         if density is not None and np.any(density[alpha > 0] <= 0.0):
             raise CouplerError("openfoam: solid_density must be > 0 kg/m3 wherever solid_fraction > 0")
+        if self.own_clock:
+            return self._advance_own_clock(dt)
         try:
             self._exchange.send_solid(alpha if self.coupled else np.zeros_like(alpha),
                                       solid["solid_velocity"], solid_density=density, solid_limit=limit,
@@ -368,6 +380,38 @@ class FoamParticipant(FluidParticipant):
                                     f"(deltaT not applied: is adjustTimeStep on?)")
         self.state = state
         self.time = state.time
+        return self.time
+
+    def _advance_own_clock(self, dt: float) -> float:
+        """OpenFOAM's own steps to ``time + dt`` (fluid-only), one exchange at the end; the new time (s)."""
+        assert self._exchange is not None and self.case is not None
+        target = self.time + dt
+        fixed = self.case.time.dt
+        n = self.geometry.n_cells if self.geometry is not None else 0
+        self._exchange.watch_log(True)
+        try:
+            self._exchange.send_solid(np.zeros(n), np.zeros((n, 3)), delta_t=None if fixed is None else float(fixed),
+                                      until=target)
+            state = self._exchange.receive()
+        except ExternalCodeError:
+            self._kill()
+            raise
+        finally:
+            self._exchange.watch_log(False)
+        if state is None:
+            self._kill()
+            raise ExternalCodeError(f"OpenFOAM ended at its end time before t = {target:g} s (log {self.log_path})")
+        if abs(state.time - target) > 1e-9 * dt:
+            raise ExternalCodeError(f"OpenFOAM reached t = {state.time!r} s, coupler asked it to step to {target!r} s")
+        self.state = state
+        self.time = state.time
+        u = state.fields["U"]
+        speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", u, u)))) if len(u) else 0.0
+        self.max_speed = max(self.max_speed, speed)
+        if speed > self.case.fluid.max_velocity:  # NaN passes here: the loop's finite check reports it
+            raise CouplerError(f"{self.case.source_path}: fluid.max_velocity: OpenFOAM reached {speed:.3g} m/s at "
+                               f"t = {self.time:.4g} s, above the bound {self.case.fluid.max_velocity:g} m/s (blow-up; "
+                               f"lower time.cfl or time.dt, or refine)")
         return self.time
 
     def read(self, name: str) -> Any:
@@ -413,7 +457,8 @@ class FoamParticipant(FluidParticipant):
             raise
         water = self.case.fluids.water
         if self.foam_case.free_surface:
-            alpha = np.clip(fields["alpha.water"], 0.0, 1.0)
+            alpha = np.clip(fields["alpha.water"], 0.0, 1.0)  # MULES' bounded undershoots (1e-8) read 0
+            fields["alpha.water"] = alpha
             fields["rho"] = alpha * water.density + (1.0 - alpha) * self.case.fluids.air.density
             fields["pressure"] = fields["p"]
         else:
@@ -470,7 +515,10 @@ class FoamParticipant(FluidParticipant):
                        cells=self.geometry.n_cells if self.geometry is not None else 0)
         if self.state is not None:
             out.update(step_seconds=self.state.step_seconds, exchange_seconds=self.state.exchange_seconds,
-                       exchange_wait_seconds=self.state.wait_seconds, exchange_send_seconds=self.state.send_seconds)
+                       exchange_wait_seconds=self.state.wait_seconds, exchange_send_seconds=self.state.send_seconds,
+                       solver_steps=int(self.state.time_index))
+        if self.own_clock:
+            out["max_speed"] = self.max_speed
         return out
 
     # -- checkpoints ---------------------------------------------------------------------------
@@ -632,9 +680,26 @@ class FoamParticipant(FluidParticipant):
         self._finalized = True
         try:
             self._stop_solver()
+            if self.own_clock and self.ranks > 1 and self.foam_case is not None:
+                self._reconstruct()
         finally:
             if self._own_exchange_dir and self._exchange_dir is not None:
                 shutil.rmtree(self._exchange_dir, ignore_errors=True)
+
+    def _reconstruct(self) -> None:
+        """``reconstructPar``: OpenFOAM's time folders of a fluid-only run on several ranks, in the case folder.
+
+        A failure here (a solver killed mid-write) is logged, not raised: the frames are in ``results.h5``.
+        """
+        import logging
+
+        assert self.foam_case is not None
+        if not any(self.foam_case.path.glob("processor0/[0-9]*")):
+            return
+        try:
+            run_foam_program("reconstructPar", self.foam_case.path, [], timeout=max(self.timeout, 120.0))
+        except CouplerError as exc:
+            logging.getLogger(__name__).warning("reconstructPar failed (the frames are in results.h5): %s", exc)
 
     def __del__(self) -> None:  # never leave an orphan solver behind
         with contextlib.suppress(Exception):

@@ -1,7 +1,8 @@
 """The shipped free-surface cases written as OpenFOAM cases and run for 20 steps, serial and on
-2 MPI ranks, through the whole fluid-only external path (coupler.foam.run.run_foam): case
+2 MPI ranks, through the whole fluid-only external path (``coupler.runner.run_case``: the one
+loop with the OpenFOAM participant on its own clock, one exchange per output interval): case
 writer, blockMesh (+ topoSet/subsetMesh for the fixed bed), interFoam, decomposePar /
-reconstructPar, results.h5.
+reconstructPar, results.h5 written frame by frame.
 
 The grids are coarsened with ``--set domain.cell_size`` (the CI budget); the boundary
 conditions, bed and initial water are those of the case files.
@@ -18,9 +19,10 @@ from coupler.case import load_case, loads_case
 from coupler.errors import ExternalCodeError
 from coupler.foam.case_writer import write_foam_case
 from coupler.foam.fields import read_field
-from coupler.foam.run import prepare_mesh, run_foam
+from coupler.foam.run import prepare_mesh
 from coupler.foam.runner import run_foam_program
 from coupler.results import ResultsReader
+from coupler.runner import run_case
 from tests.conftest import CASES, require_openfoam
 
 pytestmark = [pytest.mark.openfoam, pytest.mark.slow]
@@ -50,7 +52,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], tupl
     for name in SETTINGS:
         for ranks in (1, 2):
             run_dir = root / f"{name}_{ranks}"
-            out[(name, ranks)] = (run_foam(_case(name, ranks), run_dir), run_dir)
+            out[(name, ranks)] = (run_case(_case(name, ranks), run_dir), run_dir)
     return out
 
 
@@ -60,7 +62,8 @@ def test_case_runs_twenty_steps(runs: dict, name: str, ranks: int) -> None:
     summary, run_dir = runs[(name, ranks)]
     dt, dx = SETTINGS[name]
     assert summary["solver"] == "interFoam" and summary["ranks"] == ranks
-    assert summary["steps"] == STEPS
+    # OpenFOAM took the 20 fixed steps on its own clock; the loop exchanged once per output interval
+    assert summary["solver_steps"] == STEPS and summary["steps"] == 2
     assert (run_dir / "foam" / "log.interFoam").is_file()
     if ranks == 2:
         assert (run_dir / "foam" / "processor1").is_dir() and (run_dir / "foam" / "log.reconstructPar").is_file()
@@ -130,12 +133,14 @@ def test_channel_flow_body_force_on_pimplefoam(tmp_path: Path) -> None:
     """cases/channel_flow.toml (periodic, single fluid): the driving acceleration a accelerates the
     fluid from rest; the mean velocity after t is a t less the wall friction of the no-slip z faces."""
     require_openfoam()
-    a, dt = 0.001, 0.05
+    # dt = 0.02 s: the gravity limit of the native rule on 0.02 m cells is 0.5 sqrt(0.02 / 9.81) = 0.0226 s
+    # (0.05 s, the step this test took on the old loop, is refused as natively)
+    a, dt = 0.001, 0.02
     case = load_case(CASES / "channel_flow.toml", overrides=(
         "domain.cell_size=0.02", f"time.dt={dt}", f"time.end={STEPS * dt}", f"output.interval={STEPS // 2 * dt}",
         "coupling.backend=external", "output.vtk=false", f"fluid.driving_acceleration=[{a}, 0.0, 0.0]"))
-    summary = run_foam(case, tmp_path / "cf")
-    assert summary["solver"] == "pimpleFoam" and summary["steps"] == STEPS
+    summary = run_case(case, tmp_path / "cf")
+    assert summary["solver"] == "pimpleFoam" and summary["solver_steps"] == STEPS
     with ResultsReader(tmp_path / "cf" / "results.h5") as reader:
         t = reader.fluid_time
         mean_u = reader.fluid("velocity")[..., 0].mean(axis=(1, 2, 3))
@@ -188,7 +193,7 @@ def test_dam_break_front_against_martin_moyce_and_native(tmp_path: Path) -> None
         t_end=repr(float(t_end)),
         interval=repr(float(t_end / 68)),
     )
-    run_foam(loads_case(text, source="dam_break_slab.toml"), tmp_path / "db")
+    run_case(loads_case(text, source="dam_break_slab.toml"), tmp_path / "db")
     with ResultsReader(tmp_path / "db" / "results.h5") as reader:
         t = np.asarray(reader.fluid_time)
         x = np.asarray(reader.fluid_coordinates[0])
@@ -241,8 +246,8 @@ def test_inflow_discharge_follows_the_hydrograph(tmp_path: Path, free_surface: b
     require_openfoam()
     text = HYDRO.format(free_surface=str(free_surface).lower(), depth=", depth = 0.075" if free_surface else "",
                         top="atmosphere" if free_surface else "no_slip")
-    summary = run_foam(loads_case(text, source="hydro.toml"), tmp_path / "h")
-    assert summary["steps"] == 10
+    summary = run_case(loads_case(text, source="hydro.toml"), tmp_path / "h")
+    assert summary["solver_steps"] == 10
     for t, q in ((0.01, 0.002), (0.02, 0.003)):
         phi = read_field(tmp_path / "h" / "foam" / f"{t:g}" / "phi")
         inflow = -float(np.sum(phi.boundary["x_min"]["value"]))

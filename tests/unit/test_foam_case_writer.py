@@ -161,10 +161,18 @@ def test_refusals(tmp_path: Path) -> None:
     with pytest.raises(CaseError, match="d.toml: fluid: OpenFOAM needs a"):
         write_foam_case(dem, tmp_path / "d")
     # fastest scale: free fall of the 0.13 m water column, sqrt(2 g 0.13) = 1.597 m/s (the inflow is 0.8 m/s);
-    # on 0.025 m cells dt = 0.05 s is a Courant number of 3.19
+    # on 0.025 m cells dt = 0.05 s is a Courant number of 3.19; the stable step is cfl 0.5 x 0.025 / 1.5971 = 7.827 ms
+    # (the gravity limit 0.5 sqrt(0.025 / 9.81) = 25 ms does not bind)
     fast = _case(inflow='{ type = "inflow", velocity = 0.8, depth = 0.0625 }', overrides=("time.dt=0.05",))
-    with pytest.raises(CaseError, match=r"channel.toml: time.dt: 0.05 s gives a Courant number of 3.19 > 1 for 1.6"):
+    with pytest.raises(CaseError, match=r"channel.toml: time.dt: the fixed step 0.05 s exceeds the stable step "
+                       r"0.007827 s \(time.cfl 0.5 x the advective limit for 1.6 m/s \(free fall of the 0.13 m "
+                       r"water column\) on 0.025 m cells\); its Courant number is 3.19 \(limit 0.5\)"):
         write_foam_case(fast, tmp_path / "e")
+    # either side of the limit: Courant 0.498 is written, 0.505 refused
+    inflow = '{ type = "inflow", velocity = 0.8, depth = 0.0625 }'
+    write_foam_case(_case(inflow=inflow, overrides=("time.dt=0.0078",)), tmp_path / "e2")
+    with pytest.raises(CaseError, match=r"Courant number is 0.505 \(limit 0.5\)"):
+        write_foam_case(_case(inflow=inflow, overrides=("time.dt=0.0079",)), tmp_path / "e3")
     with pytest.raises(CaseError, match="surface_tension: needs a free surface"):
         write_foam_case(_case(free_surface=False, top="no_slip", overrides=("fluid.surface_tension=0.07",)),
                         tmp_path / "f")
