@@ -306,7 +306,7 @@ def check_fixed_dt(case: Any) -> None:
     Raises
     ------
     CaseError
-        ``time.dt: the fixed step 0.05 s exceeds the stable step 0.007826 s (time.cfl 0.5 x the
+        ``time.dt: the fixed step 0.05 s exceeds the stable limit 0.007827 s (time.cfl 0.5 x the
         advective limit for 1.6 m/s (free fall of the 0.13 m water column) on 0.025 m cells); its
         Courant number is 3.19 (limit 0.5); ...``.
     """
@@ -319,7 +319,7 @@ def check_fixed_dt(case: Any) -> None:
         speed, _ = speed_scale(case)
         courant = dt * speed / float(np.min(spacing))
         raise CaseError(
-            f"{case.source_path}: time.dt: the fixed step {dt:.4g} s exceeds the stable step {limit:.4g} s "
+            f"{case.source_path}: time.dt: the fixed step {dt:.4g} s exceeds the stable limit {limit:.4g} s "
             f"(time.cfl {case.time.cfl:g} x the {which}); its Courant number is {courant:.3g} "
             f"(limit {case.time.cfl:g}); lower time.dt or leave it unset (adaptive)"
         )

@@ -5,7 +5,7 @@ OpenFOAM's ``FoamFile`` format, :mod:`coupler.foam.fields` reads and writes fiel
 binary, :mod:`coupler.foam.mesh` turns the case's box grid into a ``blockMeshDict``,
 :mod:`coupler.foam.case_writer` writes a whole OpenFOAM case from a :class:`coupler.case.Case`,
 :mod:`coupler.foam.runner` runs OpenFOAM programs (serial or MPI), :mod:`coupler.foam.run`
-drives a fluid-only external run into ``results.h5``, :mod:`coupler.foam.exchange` is the Python end
+builds a case's mesh and lists its time folders, :mod:`coupler.foam.exchange` is the Python end
 of the plugin's per-step exchange and :mod:`coupler.foam.participant` is OpenFOAM as a fluid
 participant of the simulation loop (:class:`~coupler.foam.participant.FoamParticipant`).
 """

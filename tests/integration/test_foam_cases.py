@@ -252,3 +252,67 @@ def test_inflow_discharge_follows_the_hydrograph(tmp_path: Path, free_surface: b
         phi = read_field(tmp_path / "h" / "foam" / f"{t:g}" / "phi")
         inflow = -float(np.sum(phi.boundary["x_min"]["value"]))
         assert abs(inflow - q) < 1e-9 * q, (t, inflow, q)
+
+
+def _solver_pid(case_dir: Path) -> int | None:
+    """The pid of the interFoam that runs ``case_dir`` (from /proc, by its own command line)."""
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if argv and argv[0].endswith(b"interFoam") and str(case_dir).encode() in argv:
+            return int(proc.name)
+    return None
+
+
+def test_killed_interfoam_leaves_the_frames_written(tmp_path: Path) -> None:
+    """issue 16: results.h5 is written frame by frame as output times pass, so a SIGKILL of interFoam
+    mid-run ends ``coupler run`` with exit 3 and one line, and results.h5 (closed: plain h5py opens
+    it) holds a frame for each time folder OpenFOAM wrote before it died (the last one may be lost
+    between its write and its exchange)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+
+    require_openfoam()
+    run_dir = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "coupler", "run", str(CASES / "dam_break.toml"), "--out", str(run_dir),
+           "--set", "coupling.backend=external", "--set", "domain.cell_size=0.005", "--set", "time.end=1.0",
+           "--set", "output.interval=0.005", "--set", "output.vtk=false"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    case_dir = (run_dir / "foam").resolve()
+    deadline = time.monotonic() + 120.0
+    written: list[float] = []
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if case_dir.is_dir():
+                written = sorted(float(p.name) for p in case_dir.iterdir()
+                                 if p.name[0].isdigit() and (p / "U").is_file())
+                if len(written) >= 5:
+                    break
+            time.sleep(0.05)
+        assert len(written) >= 5, "OpenFOAM wrote no time folders"
+        pid = _solver_pid(case_dir)
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert proc.returncode == 3, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert "interFoam" in lines[0] and "frames up to the failure" in lines[0], lines[0]
+    with h5py.File(run_dir / "results.h5", "r") as f:  # closed cleanly: no SWMR flag, no repair needed
+        times = np.asarray(f["fluid/time"][...])
+    assert times.size >= len(written) - 1 >= 4, (times, written)
+    folders = np.array(sorted(float(p.name) for p in case_dir.iterdir() if p.name[0].isdigit()))
+    # every frame is an output time OpenFOAM wrote a folder for
+    assert np.all(np.min(np.abs(times[:, None] - folders[None, :]), axis=1) < 1e-9), (times, folders)

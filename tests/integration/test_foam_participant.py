@@ -451,7 +451,7 @@ def test_an_openfoam_fatal_error_is_one_line_with_the_log(plugin: Path, tmp_path
 
 
 def test_fluid_only_participant_keeps_the_staircase_bed(plugin: Path, tmp_path: Path) -> None:
-    """coupled=False: the flat bed below 0.02 m is cut out of the mesh (as ``coupler.foam.run``); the
+    """coupled=False: the flat bed below 0.02 m is cut out of the mesh (a staircase of whole cells); the
     lattice still spans the box, its ``order`` names the cells above the bed, and those below read 0."""
     case = _case(free_surface=True, extra='[bed]\ntype = "flat"\nelevation = 0.02\n')
     with FoamParticipant(tmp_path, plugin=plugin, coupled=False) as fluid:

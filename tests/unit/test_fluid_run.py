@@ -61,6 +61,7 @@ def test_fixed_step_above_the_limit_is_refused_with_both_numbers(tmp_path: Path)
     case = load_case(CASES / "dam_break.toml", overrides=["time.dt=0.5"])
     with pytest.raises(CouplerError, match=r"time\.dt: the fixed step 0\.5 s exceeds the stable limit [0-9.e-]+ s"):
         run_case(case, tmp_path / "refused")
+    assert not (tmp_path / "refused").exists()  # refused before the run folder is made (preflight)
 
 
 def test_blow_up_stops_with_a_message_and_keeps_earlier_snapshots(tmp_path: Path) -> None:

@@ -164,7 +164,7 @@ def test_refusals(tmp_path: Path) -> None:
     # on 0.025 m cells dt = 0.05 s is a Courant number of 3.19; the stable step is cfl 0.5 x 0.025 / 1.5971 = 7.827 ms
     # (the gravity limit 0.5 sqrt(0.025 / 9.81) = 25 ms does not bind)
     fast = _case(inflow='{ type = "inflow", velocity = 0.8, depth = 0.0625 }', overrides=("time.dt=0.05",))
-    with pytest.raises(CaseError, match=r"channel.toml: time.dt: the fixed step 0.05 s exceeds the stable step "
+    with pytest.raises(CaseError, match=r"channel.toml: time.dt: the fixed step 0.05 s exceeds the stable limit "
                        r"0.007827 s \(time.cfl 0.5 x the advective limit for 1.6 m/s \(free fall of the 0.13 m "
                        r"water column\) on 0.025 m cells\); its Courant number is 3.19 \(limit 0.5\)"):
         write_foam_case(fast, tmp_path / "e")
