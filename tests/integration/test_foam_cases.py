@@ -316,3 +316,58 @@ def test_killed_interfoam_leaves_the_frames_written(tmp_path: Path) -> None:
     folders = np.array(sorted(float(p.name) for p in case_dir.iterdir() if p.name[0].isdigit()))
     # every frame is an output time OpenFOAM wrote a folder for
     assert np.all(np.min(np.abs(times[:, None] - folders[None, :]), axis=1) < 1e-9), (times, folders)
+
+
+def test_stopped_interfoam_between_exchanges_is_reported_within_the_timeout(tmp_path: Path) -> None:
+    """issue 16: OpenFOAM-only runs exchange once per output interval, so the wait spans many
+    solver steps; a solver log that stops growing is silence. SIGSTOP of interFoam mid-interval
+    (output interval 1 s: no exchange in sight) ends ``coupler run`` with exit 3 and one line
+    within the 3 s timeout (plus start-up and clean-up), and no interFoam is left behind."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    require_openfoam()
+    run_dir = tmp_path / "stopped"
+    cmd = [sys.executable, "-m", "coupler", "run", str(CASES / "dam_break.toml"), "--out", str(run_dir),
+           "--set", "coupling.backend=external", "--set", "domain.cell_size=0.005", "--set", "time.end=2.0",
+           "--set", "output.interval=1.0", "--set", "output.vtk=false", "--set", "coupling.timeout=3.0"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    case_dir = (run_dir / "foam").resolve()
+    log = case_dir / "log.interFoam"
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.is_file() and log.read_bytes().count(b"\nTime = ") >= 20:
+                break
+            time.sleep(0.05)
+        pid = _solver_pid(case_dir)
+        assert pid is not None, "interFoam did not start"
+        os.kill(pid, signal.SIGSTOP)
+        stopped = time.monotonic()
+        out, err = proc.communicate(timeout=60)
+        waited = time.monotonic() - stopped
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert proc.returncode == 3, err
+    assert len(lines) == 1 and "silent for 3 s" in lines[0], err
+    assert waited < 3.0 + 10.0, waited
+    assert not Path(f"/proc/{pid}").exists() or b"zombie" in Path(f"/proc/{pid}/status").read_bytes().lower()
+
+
+def test_a_live_solver_may_step_longer_than_the_timeout_between_exchanges(tmp_path: Path) -> None:
+    """The other side of the log watch: one output interval of 0.1 s takes interFoam seconds
+    of wall time (hundreds of its own steps), longer than ``coupling.timeout = 1``; its growing log
+    keeps the wait alive and the run ends normally."""
+    require_openfoam()
+    case = load_case(CASES / "dam_break.toml", overrides=(
+        "coupling.backend=external", "domain.cell_size=0.005", "time.end=0.1", "output.interval=0.1",
+        "output.vtk=false", "coupling.timeout=1.0"))
+    summary = run_case(case, tmp_path / "live")
+    assert summary["steps"] == 1 and summary["frames"] == 2
+    assert summary["solver_steps"] > 50
+    assert summary["loop_wall_s"] > 1.0  # the one wait outlasted the timeout
