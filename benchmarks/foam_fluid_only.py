@@ -13,9 +13,12 @@ in one process, alternating:
 
 It prints the wall times, the ratios loop / solver (and loop / old), the load average, and last::
 
-    RESULT foam_fluid_only_over_solver=<largest loop / solver ratio over the cases>
+    RESULT foam_fluid_only_over_solver=<sum of the loop times / sum of the solver times>
 
-Usage: ``python benchmarks/foam_fluid_only.py [--old /path/to/checkout] [--repeat 1]``.
+The solver column runs in this process, so it leaves out the interpreter's start and imports
+(about 0.6 s) that both ``coupler run`` columns hold: on the small cases the ratio is mostly that.
+
+Usage: ``python benchmarks/foam_fluid_only.py [--old /path/to/checkout] [--repeat 1] [--quick]``.
 """
 
 from __future__ import annotations
@@ -39,6 +42,12 @@ CASES = {
     "dam_break": ("time.end=0.1", "output.vtk=true"),
     "channel_flow": ("domain.cell_size=0.01", "time.end=2.0"),
     "open_channel": ("domain.cell_size=0.02", "time.end=0.2"),
+}
+#: ``--quick``: the same cases, shorter (a few seconds each)
+QUICK = {
+    "dam_break": ("time.end=0.03", "output.vtk=true"),
+    "channel_flow": ("domain.cell_size=0.01", "time.end=2.0"),
+    "open_channel": ("domain.cell_size=0.02", "time.end=0.05", "output.interval=0.01"),
 }
 
 
@@ -73,12 +82,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--old", type=Path, help="a checkout to time beside (its coupler run)")
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--quick", action="store_true", help="shorter runs (a few seconds each)")
     args = parser.parse_args()
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     rows = []
     root = Path(tempfile.mkdtemp(prefix="foam_fluid_only_"))
     try:
-        for name, overrides in CASES.items():
+        for name, overrides in (QUICK if args.quick else CASES).items():
             times: dict[str, list[float]] = {"loop": [], "solver": [], "old": []}
             for k in range(args.repeat):
                 times["loop"].append(_cli(name, root / f"{name}_loop_{k}", overrides, ROOT))
@@ -94,7 +104,8 @@ def main() -> None:
         print(f"{name:<14}{t['loop']:>9.2f}{t['solver']:>10.2f}{(old or float('nan')):>8.2f}"
               f"{t['loop'] / t['solver']:>13.3f}{(t['loop'] / old if old else float('nan')):>10.3f}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
-    print(f"RESULT foam_fluid_only_over_solver={max(t['loop'] / t['solver'] for _, t in rows):.3f}")
+    total = sum(t["loop"] for _, t in rows) / sum(t["solver"] for _, t in rows)
+    print(f"RESULT foam_fluid_only_over_solver={total:.3f}")
 
 
 if __name__ == "__main__":
