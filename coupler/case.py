@@ -196,6 +196,7 @@ class FluidSpec(_Model):
     water_depth: NonNegativeFloat | None = None
     water_region: Box | None = None
     initial_velocity: Vector3 = (0.0, 0.0, 0.0)
+    initial_velocity_above: Float | None = None
     driving_acceleration: Vector3 = (0.0, 0.0, 0.0)
     pressure_solver: Literal["auto", "sor", "multigrid", "fft"] = "auto"
     pressure_tolerance: PositiveFloat = 1e-8
@@ -994,6 +995,8 @@ KEY_DOCS: dict[str, str] = {
     "fluid.water_depth": "m above domain.lower z; initial water level",
     "fluid.water_region": "{lower, upper} m; initial water box (union with water_depth)",
     "fluid.initial_velocity": "m/s, initial velocity of the water",
+    "fluid.initial_velocity_above": "m, the initial velocity only above this elevation (the water below, in a "
+    "bed's pores, starts at rest: no start-up pressure impulse on a settled bed)",
     "fluid.driving_acceleration": "m/s2, uniform body force per unit mass (drives periodic channels: g sin(slope))",
     "fluid.pressure_solver": "pressure Poisson solver; auto = FFT for uniform density, else multigrid",
     "fluid.pressure_tolerance": "relative residual of the pressure solve",

@@ -34,16 +34,26 @@ def _rotation(q: FloatArray) -> FloatArray:
 
 
 def bedload_counts(run_dir: str | Path) -> dict[str, Any]:
-    """Grains that left through the outlet (``x`` beyond the domain's end): count, mass (kg), rate (kg/s)."""
+    """The bedload of a run.
+
+    Grains that left through the outlet (``x`` beyond the domain's end): count, mass (kg), rate
+    (kg/s), q_s (m2/s); grains moving along the bed (speed above the thesis's 0.3 m/s, while inside):
+    in the last frame and the mean over the frames; the net grain volume per unit width and time
+    through the mid-length section (frame-to-frame crossings of the centres, downstream positive).
+    """
+    from coupler.analysis.run import MOVING_SPEED
     from coupler.case import loads_case
     from coupler.results import ResultsReader
 
     with ResultsReader(Path(run_dir) / "results.h5") as r:
         case = loads_case(str(r.attrs["case_toml"]))
         if not r.has_bodies or r.n_frames == 0:
-            return {"exited": 0, "mass_kg": 0.0, "rate_kg_per_s": 0.0, "time_s": 0.0}
+            return {"exited": 0, "mass_kg": 0.0, "rate_kg_per_s": 0.0, "time_s": 0.0, "q_s_m2_per_s": 0.0,
+                    "moving_last": 0, "moving_mean": 0.0, "grains": 0, "section_x": 0.0,
+                    "section_q_s_m2_per_s": 0.0}
         exit_time = r.bodies("exit_time")
         pos = r.bodies("position")
+        vel = r.bodies("velocity")
         mass = r.bodies("mass")
         r_class = r.bodies("class")
         t = r.time
@@ -58,11 +68,22 @@ def bedload_counts(run_dir: str | Path) -> dict[str, Any]:
 
     templates = grain_templates(case)
     cls = np.asarray(r_class, dtype=np.int64)
-    volume_out = float(sum(templates[int(c)].grain.volume for c in cls[downstream]))
+    volume = np.array([templates[int(c)].grain.volume for c in cls])
+    volume_out = float(volume[downstream].sum())
     width = float(case.domain.upper[1] - case.domain.lower[1])
+    # bedload along the bed: grains faster than the thesis's 0.3 m/s (frames where they are inside)
+    # and the net grain volume through the mid-length section (crossings, downstream positive)
+    inside = ~(np.isfinite(exit_time)[None, :] & (exit_time[None, :] <= t[:, None]))
+    speed = np.linalg.norm(vel, axis=2)
+    moving = np.sum((speed > MOVING_SPEED) & inside, axis=1)
+    section_x = 0.5 * (case.domain.lower[0] + case.domain.upper[0])
+    side = pos[:, :, 0] >= section_x
+    net = float(np.sum((side[1:].astype(np.int64) - side[:-1].astype(np.int64)) * volume[None, :])) if len(t) > 1 else 0.0
     return {"exited": int(downstream.sum()), "mass_kg": mass_out,
             "rate_kg_per_s": mass_out / span if span > 0 else 0.0, "time_s": span,
-            "q_s_m2_per_s": volume_out / span / width if span > 0 else 0.0}
+            "q_s_m2_per_s": volume_out / span / width if span > 0 else 0.0,
+            "moving_last": int(moving[-1]), "moving_mean": float(moving.mean()), "grains": int(len(cls)),
+            "section_x": section_x, "section_q_s_m2_per_s": net / span / width if span > 0 else 0.0}
 
 
 def render_frame(run_dir: str | Path, png: str | Path | None = None, frame: int = -1,
@@ -158,6 +179,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"bedload:    {counts['exited']} grains left through the outlet in {counts['time_s']:.3g} s: "
           f"{counts['mass_kg']:.3g} kg, {rate:.3g} kg/s, q_s = {counts['q_s_m2_per_s'] * 1e4:.3g} cm2/s "
           "(grain volume per unit width)")
+    print(f"moving:     {counts['moving_last']} of {counts['grains']} grains faster than 0.3 m/s in the last frame "
+          f"({counts['moving_mean']:.3g} on average over the frames); net bedload through x = "
+          f"{counts['section_x']:.3g} m: q_s = {counts['section_q_s_m2_per_s'] * 1e4:.3g} cm2/s")
     return 0
 
 

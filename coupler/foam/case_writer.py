@@ -606,6 +606,8 @@ def write_foam_case(
     bcs = _boundary_conditions(case, grid, solver, bed)
     velocity = np.array(np.broadcast_to(np.asarray(fluid.initial_velocity, dtype=float), (grid.n_cells, 3)))
     velocity[bed] = 0.0
+    if fluid.initial_velocity_above is not None:
+        velocity[grid.cell_centres()[:, 2] <= fluid.initial_velocity_above] = 0.0
     fields: list[FoamField] = [
         FoamField("U", "volVectorField", _DIM_VELOCITY, np.ascontiguousarray(velocity), bcs["U"]),
         FoamField(pname, "volScalarField", _DIM_PRESSURE if interfoam else _DIM_KINEMATIC_PRESSURE, 0.0,

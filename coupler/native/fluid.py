@@ -204,13 +204,21 @@ class FluidModel:
             cfl=case.time.cfl,
             max_velocity=spec.max_velocity,
         )
-        model.set_uniform_velocity(tuple(spec.initial_velocity))
+        model.set_uniform_velocity(tuple(spec.initial_velocity), spec.initial_velocity_above)
         return model
 
-    def set_uniform_velocity(self, velocity: tuple[float, float, float]) -> None:
-        """Set every face velocity to ``velocity`` (m/s) (in water only with a free surface)."""
+    def set_uniform_velocity(self, velocity: tuple[float, float, float], above: float | None = None) -> None:
+        """Set every face velocity to ``velocity`` (m/s) (in water only with a free surface).
+
+        ``above`` (m): only the faces whose centre lies above this elevation; the water below
+        starts at rest. A velocity that varies with z only is divergence free, so a settled bed
+        under a moving stream gets no start-up pressure impulse (its pores start at rest).
+        """
         for axis, arr in enumerate((self.u_fcc, self.v_cfc, self.w_ccf)):
             arr[...] = velocity[axis]
+            if above is not None:
+                z = self.grid.faces(2) if axis == 2 else self.grid.centres(2)
+                arr *= (z > above)[None, None, :]
         if self.free_surface and any(velocity):
             for axis, arr in enumerate((self.u_fcc, self.v_cfc, self.w_ccf)):
                 arr *= self._face_average(self.alpha_ccc, axis)

@@ -123,3 +123,17 @@ def test_mass_consistent_advection_conserves_momentum_across_the_air_water_jump(
     assert change <= 1e-12 * total, change / total
     change_velocity_form, _ = _advected_momentum_change(mass_form=False)
     assert change_velocity_form >= 3e-5 * total, change_velocity_form / total
+
+
+def test_initial_velocity_above_starts_the_water_below_at_rest_without_divergence() -> None:
+    """``fluid.initial_velocity_above``: moving above the elevation, at rest below, divergence free."""
+    grid = Grid((0.0, 0.0, 0.0), (8, 4, 10), (0.01, 0.01, 0.01), (True, False, False))
+    bounds = FluidBoundaries.uniform("no_slip", x_min="periodic", x_max="periodic", z_max="atmosphere")
+    alpha = initial_water_fraction(grid, 0.08, None)
+    model = FluidModel(grid, bounds, alpha_ccc=alpha)
+    model.set_uniform_velocity((1.5, 0.0, 0.0), above=0.03)
+    z = grid.centres(2)
+    inner = model.u_fcc[:, 1:-1, :]
+    assert np.all(inner[:, :, z < 0.03] == 0.0)
+    assert np.allclose(inner[:, :, (z > 0.03) & (z < 0.07)], 1.5, rtol=1e-12, atol=0.0)
+    assert np.max(np.abs(model.divergence_ccc())) <= 1e-12 * 1.5 / 0.01  # round-off of the periodic sum
