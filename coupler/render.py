@@ -78,7 +78,8 @@ def bedload_counts(run_dir: str | Path) -> dict[str, Any]:
     moving = np.sum((speed > MOVING_SPEED) & inside, axis=1)
     section_x = 0.5 * (case.domain.lower[0] + case.domain.upper[0])
     side = pos[:, :, 0] >= section_x
-    net = float(np.sum((side[1:].astype(np.int64) - side[:-1].astype(np.int64)) * volume[None, :])) if len(t) > 1 else 0.0
+    crossings = side[1:].astype(np.int64) - side[:-1].astype(np.int64)
+    net = float(np.sum(crossings * volume[None, :])) if len(t) > 1 else 0.0
     return {"exited": int(downstream.sum()), "mass_kg": mass_out,
             "rate_kg_per_s": mass_out / span if span > 0 else 0.0, "time_s": span,
             "q_s_m2_per_s": volume_out / span / width if span > 0 else 0.0,
