@@ -21,10 +21,13 @@ WINDOW = (
 
 
 def window_case_text() -> str:
-    """``cases/gravel_flume.toml`` with random placement (``grains.packing_height``) instead of the bed."""
+    """``cases/gravel_flume.toml`` with random placement (``grains.packing_height``) instead of the bed,
+    no slope and the initial velocity from the floor up."""
     text = (CASES / "gravel_flume.toml").read_text()
     placed = 'packing_height = 0.03\nregion = { lower = [0.0, 0.0, 0.03], upper = [0.6, 0.3, 0.33] }'
-    return re.sub(r"(?m)^initial = \{.*\}$", placed, text)
+    text = re.sub(r"(?m)^initial = \{.*\}$", placed, text)
+    # the window's flow is its own (WINDOW): horizontal, moving from the floor up
+    return re.sub(r"(?m)^(slope|initial_velocity_above) = .*$\n", "", text)
 
 
 def write_window_case(folder: Path) -> Path:
