@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["bedload_counts", "main", "render_frame"]
+__all__ = ["bedload_counts", "flow_over_bed", "main", "render_frame"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -85,6 +85,38 @@ def bedload_counts(run_dir: str | Path) -> dict[str, Any]:
             "q_s_m2_per_s": volume_out / span / width if span > 0 else 0.0,
             "moving_last": int(moving[-1]), "moving_mean": float(moving.mean()), "grains": int(len(cls)),
             "section_x": section_x, "section_q_s_m2_per_s": net / span / width if span > 0 else 0.0}
+
+
+def flow_over_bed(run_dir: str | Path, snapshot: int = -1) -> dict[str, float] | None:
+    """Froude number of the last fluid snapshot over the grains (:mod:`coupler.analysis.froude`).
+
+    Columns count as over the bed where the bed top lies above the fixed rough base; returns the
+    minimum and mean Froude number and depth there, or None without a free-surface snapshot.
+    """
+    from coupler.analysis.froude import froude_profile
+    from coupler.case import loads_case
+    from coupler.results import ResultsReader
+
+    with ResultsReader(Path(run_dir) / "results.h5") as r:
+        case = loads_case(str(r.attrs["case_toml"]))
+        if not {"alpha_water", "velocity"} <= set(r.fluid_fields) or len(r.fluid_time) == 0:
+            return None
+        k = snapshot if snapshot >= 0 else len(r.fluid_time) + snapshot
+        x, _, z = r.fluid_coordinates
+        solid = r.fluid("solid_fraction", k) if "solid_fraction" in r.fluid_fields else None
+        g = np.asarray(case.domain.gravity, dtype=np.float64)
+        p = froude_profile(x, z, r.fluid("alpha_water", k), r.fluid("velocity", k), solid,
+                           z_lower=case.domain.lower[2], g_normal=float(-g[2]))
+        t = float(r.fluid_time[k])
+    base = case.domain.lower[2]
+    if case.bed is not None and case.bed.type == "grains":
+        base += case.bed.grain_diameter * case.bed.layers
+    over = p.bed > base + 0.5 * float(z[1] - z[0])
+    if not over.any():
+        over = np.ones_like(over)
+    return {"time_s": t, "froude_min": float(p.froude[over].min()), "froude_mean": float(p.froude[over].mean()),
+            "depth_mean_m": float(p.h[over].mean()), "surface_max_m": float(p.eta.max()),
+            "froude_inlet": float(p.froude[0])}
 
 
 def render_frame(run_dir: str | Path, png: str | Path | None = None, frame: int = -1,
@@ -180,6 +212,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"bedload:    {counts['exited']} grains left through the outlet in {counts['time_s']:.3g} s: "
           f"{counts['mass_kg']:.3g} kg, {rate:.3g} kg/s, q_s = {counts['q_s_m2_per_s'] * 1e4:.3g} cm2/s "
           "(grain volume per unit width)")
+    flow = flow_over_bed(args.run_dir)
+    if flow is not None:
+        print(f"flow:       Froude {flow['froude_inlet']:.2f} at the inlet; over the bed at t = {flow['time_s']:.3g} s "
+              f"mean {flow['froude_mean']:.2f}, min {flow['froude_min']:.2f} (mean depth {flow['depth_mean_m']:.3f} m, "
+              f"highest surface {flow['surface_max_m']:.3f} m)")
     print(f"moving:     {counts['moving_last']} of {counts['grains']} grains faster than 0.3 m/s in the last frame "
           f"({counts['moving_mean']:.3g} on average over the frames); net bedload through x = "
           f"{counts['section_x']:.3g} m: q_s = {counts['section_q_s_m2_per_s'] * 1e4:.3g} cm2/s")

@@ -45,7 +45,7 @@ def test_the_picture_of_a_flume_run_is_not_blank(tmp_path):
     """coupler.render (what `make demo` draws): grains coloured by speed and the water surface."""
     import matplotlib.image
 
-    from coupler.render import bedload_counts, render_frame
+    from coupler.render import bedload_counts, flow_over_bed, render_frame
 
     case = load_case(write_window_case(tmp_path), overrides=(*WINDOW, "time.end=0.2", "output.interval=0.1",
                                                                "output.vtk=false"))
@@ -58,3 +58,6 @@ def test_the_picture_of_a_flume_run_is_not_blank(tmp_path):
     assert len(np.unique(image.reshape(-1, 3), axis=0)) > 100
     counts = bedload_counts(tmp_path / "run")
     assert counts["exited"] >= 0 and counts["time_s"] == pytest.approx(0.2)
+    assert 0 <= counts["moving_last"] <= counts["grains"] and np.isfinite(counts["section_q_s_m2_per_s"])
+    flow = flow_over_bed(tmp_path / "run")
+    assert flow is not None and flow["froude_inlet"] > 1.0  # the window's inflow: 2 m/s x 0.24 m, Fr 1.3
