@@ -139,6 +139,16 @@ def test_velocity_inflow_is_carried_by_the_wet_part(tmp_path: Path) -> None:
     assert np.all(U[..., 1:] == 0.0)
 
 
+def test_initial_velocity_above_leaves_the_water_below_at_rest(tmp_path: Path) -> None:
+    """``fluid.initial_velocity_above``: the internal U field moves above the elevation only."""
+    case = _case(overrides=("fluid.initial_velocity=[0.5, 0.0, 0.0]", "fluid.initial_velocity_above=0.05"))
+    fc = write_foam_case(case, tmp_path / "c", write_format="ascii")
+    U = read_field(fc.path / "0" / "U").internal_values(BoxGrid.from_domain(case.domain).n_cells).reshape(-1, 3)
+    grid = BoxGrid.from_domain(case.domain)
+    z = grid.cell_centres()[:, 2]
+    assert np.all(U[z < 0.05, 0] == 0.0) and np.all(U[z > 0.05, 0] == 0.5)
+
+
 def test_periodic_driving_force(tmp_path: Path) -> None:
     periodic = ("boundaries.x_min.type=periodic", "boundaries.x_max.type=periodic",
                 "fluid.driving_acceleration=[0.05, 0.0, 0.0]")
