@@ -78,6 +78,25 @@ def _repairable(work: Path) -> None:
     (work / "done").mkdir()
 
 
+def _run_without_checkpoint(work: Path) -> None:
+    folder = work / "stopped"
+    folder.mkdir()
+    (folder / MARKER).write_text("{}\n")
+    (folder / "case.toml").write_text((work / PAIR).read_text())
+
+
+def _run_without_grains(work: Path) -> None:
+    from coupler.results import ResultsWriter
+
+    (work / "fluidrun").mkdir()
+    ResultsWriter(work / "fluidrun" / "results.h5", backend="native", case_toml="").close()
+
+
+def _unreadable_run(work: Path) -> None:
+    (work / "brokenrun").mkdir()
+    (work / "brokenrun" / "results.h5").write_text("not HDF5")
+
+
 _LOCKS: list[RunLock] = []
 
 BAD_INPUTS = [
@@ -230,6 +249,37 @@ BAD_INPUTS = [
         keep=("proj/case.toml",)),
     Bad("grains-no-grains", ["grains", DAM], ("grains", "no grains")),
     Bad("repair-no-results", ["repair", "done"], ("done/results.h5", "no results file"), prepare=_repairable),
+    Bad("run-without-case-or-out", ["run"], ("give a case file and --out RUN_DIR",)),
+    Bad("resume-with-a-case", ["run", PAIR, "--resume", "done"], ("--resume RUN_DIR takes no case file",),
+        prepare=_repairable),
+    Bad("resume-not-a-run", ["run", "--resume", "done"], ("done", "not a run folder (no case.toml)"),
+        prepare=_repairable),
+    # ------------------------------------------------------------ run-time refusals of placement and writers
+    Bad("region-smaller-than-a-grain", run(POUR, "runs/region", "grains.region={lower=[0.0, 0.0, 0.0], "
+                                                               "upper=[0.01, 0.01, 0.01]}", "time.end=0.001",
+                                           "output.interval=0.001"),
+        ("grains.region", "does not fit the region"), out="runs/region"),
+    Bad("too-many-grains-for-region", run(POUR, "runs/many", "grains.count=3000", "time.end=0.001",
+                                          "output.interval=0.001"),
+        ("grains.count", "could not place 3000 grains", "enlarge grains.region"), out="runs/many"),
+    Bad("initial-run-with-count", validate(POUR, 'grains.initial={run="old"}'),
+        ("grains", "grains.initial takes the grains of an earlier run")),
+    Bad("restitution-above-one", validate(PAIR, "contact.restitution=1.5"), ("contact.restitution", "<= 1")),
+    Bad("friction-negative", validate(PAIR, "contact.friction=-0.1"), ("contact.friction", ">= 0")),
+    Bad("engine-unknown", validate(DAM, 'coupling.fluid="foo"'), ("coupling.fluid", "'native' or 'openfoam'")),
+    Bad("resume-without-checkpoint", ["run", "--resume", "stopped"], ("stopped/checkpoints", "no complete checkpoint"),
+        prepare=_run_without_checkpoint, keep=("stopped/case.toml",)),
+    Bad("initial-run-missing", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
+        ("grains.initial.run", "does not exist"), edit=(POUR, "count = 1000", 'initial = { run = "../norun" }'),
+        out="runs/init"),
+    Bad("initial-run-missing-validate", validate(BAD), ("grains.initial.run", "does not exist"),
+        edit=(POUR, "count = 1000", 'initial = { run = "../norun" }')),
+    Bad("initial-run-without-grains", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
+        ("grains.initial.run", "holds no grain frames"), prepare=_run_without_grains, out="runs/init",
+        edit=(POUR, "count = 1000", 'initial = { run = "../fluidrun" }')),
+    Bad("initial-run-unreadable", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
+        ("grains.initial.run", "cannot read"), edit=(POUR, "count = 1000", 'initial = { run = "../brokenrun" }'),
+        prepare=_unreadable_run, out="runs/init"),
 ]
 
 
