@@ -81,10 +81,10 @@ def closed_box_speed(cells_per_d: int, reset: str, name: str = "E3") -> tuple[fl
     """Mean settling speed (m/s) from 5 d to 3 d above the floor, wall seconds and steps in ten Cate's box."""
     d = TEN_CATE_SPHERE["d"]
     start = time.perf_counter()
-    t, z, _, model = ten_cate_fall(name, cells_per_d, end=1.3, reset=reset, stop_height=2.5 * d)
+    t, z, _, sim = ten_cate_fall(name, cells_per_d, end=1.3, reset=reset, stop_height=2.5 * d)
     ta, za = t, -z
     speed = 2.0 * d / (np.interp(-3.0 * d, za, ta) - np.interp(-5.0 * d, za, ta))
-    return float(speed), time.perf_counter() - start, model.steps
+    return float(speed), time.perf_counter() - start, sim.steps
 
 
 BOX = """

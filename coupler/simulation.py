@@ -116,6 +116,13 @@ class Simulation:
         A checkpoint is taken at the first frame at or after each multiple of it.
     initialized : bool
         The given participants are already initialized.
+    stop : callable, optional
+        Called with the simulation after every step (after the callbacks); when it returns True the
+        run writes a last frame (unless one was just written) and ends before ``time.end``.
+    check_density : bool
+        Refuse grains lighter than :data:`coupler.coupling.step.MIN_DENSITY_RATIO` times the fluid
+        (default). False only for validation scenes whose stability the caller shows (ten Cate's
+        sphere, density ratio 1.16, :func:`coupler.native.scenes.ten_cate_fall`).
     """
 
     def __init__(
@@ -130,8 +137,12 @@ class Simulation:
         checkpoint: Callable[[Simulation], None] | None = None,
         checkpoint_interval: float | None = None,
         initialized: bool = False,
+        stop: Callable[[Simulation], bool] | None = None,
+        check_density: bool = True,
     ) -> None:
         self.case = case
+        self.stop = stop
+        self.check_density = check_density
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.progress = progress
@@ -171,7 +182,8 @@ class Simulation:
         if self.fluid is not None and self.dem is not None:
             from coupler.coupling.step import CoupledStep, check_density_ratio
 
-            check_density_ratio(case)
+            if self.check_density:
+                check_density_ratio(case)
             self.coupling = CoupledStep(case, self.fluid, self.dem, force_model=case.coupling.force_model,
                                         reset=case.coupling.reset)
 
@@ -512,15 +524,22 @@ class Simulation:
                 for callback in self.callbacks:
                     callback(self)
                 self._track_speed()
+                stopping = self.stop is not None and bool(self.stop(self))
+                written = False
                 if self.time >= target - 1e-9 * interval:
                     self.write_frame()
+                    written = True
                     k_out += 1
                     while k_out < len(outputs) and outputs[k_out] <= self.time + 1e-9 * interval:
                         k_out += 1
                     if next_checkpoint is not None and self.time >= next_checkpoint * (1 - 1e-9) \
-                            and k_out < len(outputs):
+                            and k_out < len(outputs) and not stopping:
                         self.write_checkpoint()
                         next_checkpoint = (math.floor(self.time / ckpt_every + 1e-9) + 1) * ckpt_every
+                if stopping:
+                    if not written:
+                        self.write_frame()
+                    break
                 if bar is not None:
                     wall = wallclock.perf_counter() - loop_started
                     bar.n = min(self.time, end)

@@ -17,6 +17,8 @@ force on the fluid equal to g plus the spheres' excess weight spread over the bo
 from __future__ import annotations
 
 import math
+import tempfile
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -111,6 +113,7 @@ def closed_box_settling_case(
     cfl: float = 0.5,
     end: float = 1.0,
     gravity: float = 9.81,
+    overrides: Iterable[str] = (),
 ) -> Case:
     """One sphere at rest on the vertical axis of a closed box of liquid (no-slip walls everywhere).
 
@@ -134,6 +137,8 @@ def closed_box_settling_case(
         time.end (s).
     gravity : float
         |g| (m/s2), along -z.
+    overrides : iterable of str
+        ``key=value`` settings applied on top (as ``--set``).
     """
     dx = diameter / cells_per_d
     n = [max(1, round(side / dx)) for side in box]
@@ -163,7 +168,7 @@ position = [{upper[0] / 2}, {upper[1] / 2}, {release_height}]
 end = {end}
 cfl = {cfl}
 """
-    return loads_case(text)
+    return loads_case(text, overrides=tuple(overrides))
 
 
 def ten_cate_fall(
@@ -171,8 +176,12 @@ def ten_cate_fall(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any]:
     """Release ten Cate's sphere in its closed box and follow the fall, every step.
 
-    The sphere's centre starts 127.5 mm above the floor (2.2 d below the lid). Each step is the
-    fluid's stable step, capped so that the sphere moves at most ``cfl`` cells.
+    The sphere's centre starts 127.5 mm above the floor (2.2 d below the lid). The run goes through
+    the one simulation loop (:class:`coupler.simulation.Simulation`): each step is the fluid's
+    stable step, capped so that the sphere moves at most ``time.cfl`` cells; the sphere is a free
+    rigid body (no contacts). Its density ratio 1.16 is below what ``coupler run`` accepts with the
+    explicit coupling, so the loop's density check is off here; the validation that calls this
+    shows the fall bounded (``tests/validation/test_coupled_settling_re.py``).
 
     Parameters
     ----------
@@ -183,7 +192,7 @@ def ten_cate_fall(
     end : float
         Longest simulated time (s).
     reset : str
-        Reset of the coupled model (:data:`coupler.native.simulation.RESETS`).
+        ``coupling.reset`` (:data:`coupler.coupling.step.RESETS`).
     stop_height : float
         Stop once the centre is below this height above the floor (m); 0 runs to ``end``.
 
@@ -191,29 +200,33 @@ def ten_cate_fall(
     -------
     times, heights, velocities : arrays
         Time (s), centre height (m) and vertical velocity (m/s) at the start and after every step.
-    model : coupler.native.simulation.CoupledModel
-        The model at the end (steps, lateral velocity).
+    simulation : coupler.simulation.Simulation
+        The run at the end (``steps``; ``coupling.velocity`` for the lateral velocity).
     """
-    from coupler.native.fluid import FluidModel
-    from coupler.native.simulation import CoupledModel, RigidBodies
+    from coupler.native.participants import NativeDem
+    from coupler.native.simulation import RigidBodies
+    from coupler.simulation import Simulation
 
     d, rho_s, box = TEN_CATE_SPHERE["d"], TEN_CATE_SPHERE["rho_s"], TEN_CATE_SPHERE["box"]
     oil = TEN_CATE[name]
-    case = closed_box_settling_case(d, cells_per_d, box, rho_s, oil["rho_f"], oil["mu"], 0.1275, cfl=0.5, end=end)
-    fluid = FluidModel.from_case(case)
-    model = CoupledModel(case, fluid, RigidBodies.from_case(case, motion="free"), reset=reset)
-    dx = min(model.grid.spacing)
-    times, heights, speeds = [0.0], [float(model.bodies.position[0, 2])], [0.0]
-    while model.time < end and heights[-1] > stop_height:
-        dt = fluid.stable_dt()
-        w = abs(float(model.bodies.velocity[0, 2]))
-        if w > 0.0:
-            dt = min(dt, case.time.cfl * dx / w)
-        model.step(dt)
-        times.append(model.time)
-        heights.append(float(model.bodies.position[0, 2]))
-        speeds.append(float(model.bodies.velocity[0, 2]))
-    return np.array(times), np.array(heights), np.array(speeds), model
+    release = 0.1275
+    settings = (f'coupling.reset="{reset}"', f"output.interval={end}", "output.vtk=false",
+                "output.contacts=false", 'output.fields=["velocity"]')
+    case = closed_box_settling_case(d, cells_per_d, box, rho_s, oil["rho_f"], oil["mu"], release, cfl=0.5, end=end,
+                                    overrides=settings)
+    times, heights, speeds = [0.0], [release], [0.0]
+
+    def record(sim: Simulation) -> None:
+        times.append(sim.time)
+        heights.append(float(sim.coupling.position[0, 2]))
+        speeds.append(float(sim.coupling.velocity[0, 2]))
+
+    with tempfile.TemporaryDirectory(prefix="coupler-ten-cate-") as folder:
+        sim = Simulation(case, folder, dem=NativeDem(RigidBodies.from_case(case, motion="free")), progress=False,
+                         callbacks=[record], stop=lambda _: heights[-1] <= stop_height, checkpoint_interval=math.inf,
+                         check_density=False)
+        sim.run()
+    return np.array(times), np.array(heights), np.array(speeds), sim
 
 
 def hasimoto_factor(c: float) -> float:

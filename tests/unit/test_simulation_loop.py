@@ -325,3 +325,23 @@ def test_non_finite_state_of_any_engine_ends_the_run_and_keeps_the_frames(tmp_pa
         np.testing.assert_allclose(f["time"][...], [0.0, 0.0025], rtol=0, atol=1e-15)
         assert np.isfinite(f["bodies/position"][...]).all()
     assert not (tmp_path / "summary.json").exists()
+
+
+def test_a_stop_condition_ends_the_run_early_with_a_last_frame(tmp_path):
+    """``stop`` is asked after every step; the run ends at the first True with a frame at that time."""
+    case = loads_case(CASE.format(time=""))
+    fluid, dem = FakeFluid(), FakeDem()
+    asked = []
+
+    def stop(sim):
+        asked.append(sim.time)
+        return sim.time >= 0.0061
+
+    summary = Simulation(case, tmp_path, fluid=fluid, dem=dem, progress=False, stop=stop).run()
+    with h5py.File(tmp_path / "results.h5", "r") as f:
+        times = f["time"][...]
+    assert len(asked) == summary["steps"]  # once per step
+    assert asked[-1] >= 0.0061 and all(t < 0.0061 for t in asked[:-1])
+    # the frames on the output times before the stop, then one at the stop (not past it)
+    np.testing.assert_allclose(times[:-1], [0.0, 0.0025, 0.005], rtol=0, atol=1e-15)
+    assert times[-1] == pytest.approx(asked[-1], abs=1e-15) and times[-1] < 0.0075

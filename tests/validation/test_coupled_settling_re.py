@@ -16,7 +16,8 @@ velocity has levelled off; the floor is not yet felt). The sphere crosses cells 
 speed ripples by about 2 % per cell; the mean over the window takes the ripple out.
 
 The density ratio 1.16 is below :data:`coupler.native.simulation.MIN_DENSITY_RATIO`, where
-``coupler run`` refuses a case; these runs drive :class:`CoupledModel` directly and stay bounded.
+``coupler run`` refuses a case; these runs go through the one loop with that check off
+(:func:`coupler.native.scenes.ten_cate_fall`) and stay bounded.
 """
 
 from __future__ import annotations
@@ -39,9 +40,9 @@ TOLERANCE = 0.05
 
 def settle(name: str, end: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Times (s), centre heights (m) and vertical velocities (m/s) of the ten Cate sphere, every step."""
-    times, heights, speeds, model = ten_cate_fall(name, CELLS_PER_D, end)
+    times, heights, speeds, sim = ten_cate_fall(name, CELLS_PER_D, end)
     assert np.all(np.isfinite(speeds))
-    assert np.abs(model.bodies.velocity[0, :2]).max() < 1e-6  # the fall stays on the axis
+    assert np.abs(sim.coupling.velocity[0, :2]).max() < 1e-6  # the fall stays on the axis
     return times, heights, speeds
 
 
