@@ -30,7 +30,13 @@ import numpy.typing as npt
 
 from coupler.coupling.participant import Lattice
 from coupler.errors import CouplerError
-from coupler.native.solid_kernels import integrate_component_force, rigid_velocity_component, union_solid_fraction
+from coupler.native.solid_kernels import (
+    integrate_component_force,
+    overlay_bodies_on_bed,
+    owner_density_and_limit,
+    rigid_velocity_component,
+    union_solid_fraction,
+)
 
 __all__ = ["FixedBed", "SolidMap", "bed_from_case", "native_lattices"]
 
@@ -166,6 +172,11 @@ class SolidMap:
         self.owner: dict[str, IntArray] = {}
         self._cache = None
         self._bed_alpha = {name: self._bed_fraction(lat) for name, lat in self.lattices.items()} if bed else {}
+        #: the bed alone per set: (min(1, alpha_bed), owner n_bodies where alpha_bed > 0, else -1)
+        self._bed_base = {
+            name: (np.minimum(1.0, a_b), np.where(a_b > 0.0, self.n_bodies, -1).astype(np.int64))
+            for name, a_b in self._bed_alpha.items()
+        }
         self.collocated = next((n for n, lat in self.lattices.items() if lat.component is None), None)
 
     # ------------------------------------------------------------------ solid fraction
@@ -212,11 +223,15 @@ class SolidMap:
             self._cache = SolidCache(self.lattices, self.n_bodies, n_sub=self.n_sub)
         sparse = self._cache.update(pos, rad, body)
         for name in self.lattices:
-            alpha, owner = sparse[name].dense()
-            if self.bed is not None:
-                a_b = self._bed_alpha[name]
-                owner[(a_b > 0.0) & (a_b > alpha)] = self.n_bodies
-                alpha = np.minimum(1.0, alpha + a_b)
+            entries = sparse[name]
+            if self.bed is None:
+                alpha, owner = entries.dense()
+            else:
+                # the bed alone, then the bodies' covered locations over it (one pass over those)
+                base_alpha, base_owner = self._bed_base[name]
+                alpha, owner = base_alpha.copy(), base_owner.copy()
+                overlay_bodies_on_bed(entries.index, entries.alpha, entries.owner, self._bed_alpha[name].reshape(-1),
+                                      self.n_bodies, alpha.reshape(-1), owner.reshape(-1))
             self.alpha[name], self.owner[name] = alpha, owner
 
     # ------------------------------------------------------------------ what the fluid needs
@@ -249,11 +264,11 @@ class SolidMap:
         density, limit = {}, {}
         for name in self.lattices:
             owner = self.owner[name]
-            covered = owner >= 0
-            rho = np.zeros(owner.shape)
-            rho[covered] = self.owner_density[owner[covered]]
-            density[name] = rho
-            limit[name] = self.reset_masks(name)[0].astype(np.float64)
+            rho, lim = np.empty(owner.shape), np.empty(owner.shape)
+            # one pass: the owner's density, and the limit set of reset_masks as 0/1
+            owner_density_and_limit(self.alpha[name].reshape(-1), owner.reshape(-1), self.owner_density,
+                                    self.limit_owner, rho.reshape(-1), lim.reshape(-1))
+            density[name], limit[name] = rho, lim
         return {
             "solid_fraction": dict(self.alpha),
             "solid_velocity": self.solid_velocity(position, velocity, omega),

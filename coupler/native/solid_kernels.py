@@ -32,6 +32,8 @@ __all__ = [
     "integrate_component_force",
     "merge_bed_fractions",
     "merge_body_fractions",
+    "overlay_bodies_on_bed",
+    "owner_density_and_limit",
     "rigid_velocity_component",
     "sparse_component_force",
     "sparse_face_average",
@@ -1125,3 +1127,54 @@ def sparse_component_force(
         else:
             torque[b, 0] += ry * fv
             torque[b, 1] -= rx * fv
+
+
+@njit(cache=True)
+def overlay_bodies_on_bed(
+    index: np.ndarray,
+    alpha_bodies: np.ndarray,
+    owner_bodies: np.ndarray,
+    bed_alpha: np.ndarray,
+    n_bodies: int,
+    alpha_out: np.ndarray,
+    owner_out: np.ndarray,
+) -> None:
+    """The bodies' sparse entries laid over the fixed bed, in place (flat arrays).
+
+    ``alpha_out`` and ``owner_out`` hold the bed alone on entry (``min(1, alpha_bed)``, owner
+    ``n_bodies`` where ``alpha_bed > 0``, else 0 and -1). At each covered location ``index[i]``
+    of the bodies: ``alpha = min(1, alpha_bodies + alpha_bed)``, and the owner is the bed where
+    its share is positive and larger than the bodies', else the bodies' owner. That is the dense
+    merge of :meth:`coupler.coupling.solid_map.SolidMap.update` (bit for bit: elsewhere the bodies'
+    fraction is 0 and ``0 + a = a``), visiting only the covered locations.
+    """
+    for i in range(index.shape[0]):
+        at = index[i]
+        a = alpha_bodies[i]
+        b = bed_alpha[at]
+        alpha_out[at] = min(1.0, a + b)
+        owner_out[at] = n_bodies if (b > 0.0 and b > a) else owner_bodies[i]
+
+
+@njit(cache=True)
+def owner_density_and_limit(
+    alpha: np.ndarray,
+    owner: np.ndarray,
+    owner_density: np.ndarray,
+    limit_owner: np.ndarray,
+    density_out: np.ndarray,
+    limit_out: np.ndarray,
+) -> None:
+    """Per location (flat arrays, in place): the owner's density (kg/m3, 0 where none) and 1.0
+    where the location is covered (``alpha > 0``) by an owner reset with the limit, else 0.0.
+
+    ``owner_density`` and ``limit_owner`` have one entry per body plus the bed's (last).
+    """
+    for i in range(owner.shape[0]):
+        o = owner[i]
+        if o < 0:
+            density_out[i] = 0.0
+            limit_out[i] = 0.0
+        else:
+            density_out[i] = owner_density[o]
+            limit_out[i] = 1.0 if (alpha[i] > 0.0 and limit_owner[o]) else 0.0

@@ -215,3 +215,35 @@ def test_fixed_bed_solid_matches_the_coupling_bed(overrides):
         np.testing.assert_allclose(alpha, old._bed_alpha[loc], rtol=0.0, atol=1e-14)
         assert np.array_equal(owner >= 0, old._bed_alpha[loc] > 0.0)
         assert alpha.sum() > 0.0
+
+
+def test_solid_map_lays_the_grains_over_the_bed_by_the_merge_rule():
+    """SolidMap.update with a fixed bed: grains touching the bed, against the grains and the bed
+    mapped apart and merged by the rule (sum capped at 1; the bed owns where its share is larger)."""
+    from coupler.coupling.solid_map import SolidMap, bed_from_case, native_lattices
+
+    case = load_case("cases/gravel_flume.toml", overrides=["domain.cell_size=0.02"])
+    grid = Grid.from_case(case)
+    lattices = native_lattices(grid.lower, grid.shape, grid.spacing, grid.periodic)
+    bed = bed_from_case(case)
+    rng = np.random.default_rng(3)
+    n = 12
+    top = float(np.max(bed.centres[:, 2] + bed.radii))
+    centres = np.column_stack([rng.uniform(0.1, 1.0, n), rng.uniform(0.05, 0.25, n), rng.uniform(top - 0.03, top, n)])
+    radii = rng.uniform(0.015, 0.03, n)
+    body = np.arange(n, dtype=np.int64)
+    density = np.full(n, 2650.0)
+    with_bed = SolidMap(lattices, radii, body, density, bed=bed, n_sub=4)
+    alone = SolidMap(lattices, radii, body, density, n_sub=4)
+    with_bed.update(centres)
+    alone.update(centres)
+    shared = 0
+    for name in lattices:
+        a_g, o_g = alone.alpha[name], alone.owner[name]
+        a_b = with_bed._bed_alpha[name]
+        owner = o_g.copy()
+        owner[(a_b > 0.0) & (a_b > a_g)] = n
+        assert np.array_equal(with_bed.alpha[name], np.minimum(1.0, a_g + a_b)), name
+        assert np.array_equal(with_bed.owner[name], owner), name
+        shared += int(np.sum((a_g > 0.0) & (a_b > 0.0)))
+    assert shared > 0  # the grains do overlap the bed's locations
