@@ -36,6 +36,7 @@ state it reports until the next step, so reads always give the state at the curr
 from __future__ import annotations
 
 import ctypes
+import os
 import re
 from pathlib import Path
 
@@ -199,7 +200,18 @@ class LiggghtsLibrary:
     :func:`last_error`.
     """
 
-    def __init__(self, log_path: str | Path, screen_path: str | Path, library: str = LIBRARY_NAME) -> None:
+    def __init__(self, log_path: str | Path, screen_path: str | Path, library: str = LIBRARY_NAME,
+                 periodic_lengths: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        #: Box length (m) of each periodic axis, 0 for the others (the per-atom load split).
+        self.periodic_lengths = np.asarray(periodic_lengths, dtype=np.float64)
+        # under mpirun (Open MPI's environment): open on MPI_COMM_WORLD of all ranks
+        self.mpi = None
+        self.rank, self.size = 0, 1
+        if int(os.environ.get("OMPI_COMM_WORLD_SIZE", "1")) > 1:
+            from coupler.liggghts.mpi import Mpi
+
+            self.mpi = Mpi()
+            self.rank, self.size = self.mpi.rank, self.mpi.size
         try:
             self._lib = ctypes.CDLL(library, mode=ctypes.RTLD_GLOBAL)
         except OSError as exc:
@@ -213,6 +225,9 @@ class LiggghtsLibrary:
             ctypes.POINTER(ctypes.c_void_p),
         ]
         lib.lammps_open_no_mpi.restype = None
+        lib.lammps_open.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_char_p), ctypes.c_void_p,
+                                    ctypes.POINTER(ctypes.c_void_p)]
+        lib.lammps_open.restype = None
         lib.lammps_command.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
         lib.lammps_command.restype = ctypes.c_char_p
         lib.lammps_file.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
@@ -250,9 +265,13 @@ class LiggghtsLibrary:
         args = [b"liggghts", b"-log", self.log_path.encode(), b"-screen", self.screen_path.encode()]
         argv = (ctypes.c_char_p * len(args))(*args)
         self._handle = ctypes.c_void_p()
-        lib.lammps_open_no_mpi(len(args), argv, ctypes.byref(self._handle))
+        if self.mpi is not None:
+            lib.lammps_open(len(args), argv, self.mpi.comm, ctypes.byref(self._handle))
+        else:
+            lib.lammps_open_no_mpi(len(args), argv, ctypes.byref(self._handle))
         if not self._handle.value:
-            raise ExternalCodeError(f"LIGGGHTS: lammps_open_no_mpi failed (log: {self.log_path})")
+            raise ExternalCodeError(f"LIGGGHTS: lammps_open failed (log: {self.log_path})")
+        self._weights: tuple[npt.NDArray[np.int64], FloatArray] | None = None
         self._registered: set[str] = set()
         self._constants: tuple[FloatArray, FloatArray] | None = None
         self._fluid_force: FloatArray | None = None
@@ -299,18 +318,21 @@ class LiggghtsLibrary:
         self._to_of(name.encode(), kind, self._handle, ctypes.byref(pointer), b"double")
         return buffer[:n]
 
-    def _pull(self, name: str, values: npt.ArrayLike) -> None:
+    def _pull(self, name: str, values: npt.ArrayLike, kind: str = "vector-multisphere") -> None:
         data = np.ascontiguousarray(values, dtype=np.float64)
         if data.ndim != 2 or data.shape[1] != 3:
             raise ValueError(f"{name}: expected an (N, 3) array, got shape {data.shape}")
+        if self.rank != 0:
+            # LIGGGHTS sums the array over the ranks (MPI_Allreduce): rank 0's values only
+            data = np.zeros_like(data)
         fix = self._locate(self._handle)
         if not fix:
             raise ExternalCodeError("LIGGGHTS: no fix couple/cfd defined (needed for per-body writes)")
         if name not in self._registered:
-            self._add_pull(fix, name.encode(), b"vector-multisphere")
+            self._add_pull(fix, name.encode(), kind.encode())
             self._registered.add(name)
         rows = (ctypes.POINTER(ctypes.c_double) * 1)(data.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
-        self._from_of(name.encode(), b"vector-multisphere", self._handle, ctypes.cast(rows, ctypes.c_void_p), b"double")
+        self._from_of(name.encode(), kind.encode(), self._handle, ctypes.cast(rows, ctypes.c_void_p), b"double")
 
     def atom_body(self) -> npt.NDArray[np.int64]:
         """Body tag (1-based) of every sphere, in atom-tag order (-1: a sphere of no body)."""
@@ -344,11 +366,29 @@ class LiggghtsLibrary:
         count = int(round(self.compute_scalar("contacts_sum") / mean)) if mean > 0.0 else 0
         if count == 0:
             return np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+        if self.size > 1:
+            return self._contacts_of_all_ranks(count)
         pointer = self._lib.lammps_extract_compute(self._handle, b"contacts", 2, 2)
         rows = ctypes.cast(pointer, ctypes.POINTER(ctypes.POINTER(ctypes.c_double)))
         # the rows of a LAMMPS local array are one contiguous block of 15 columns
         table = np.ctypeslib.as_array(rows[0], shape=(count, 15)).copy()
         return table[:, 6:8].astype(np.int64), table[:, 9:12], table[:, 12:15]
+
+    def _contacts_of_all_ranks(self, count: int) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+        """:meth:`contacts` on MPI ranks: each rank lists its own pairs (a pair across a border once,
+        on one rank); ``write_dump local`` gathers them on rank 0, the other ranks get none."""
+        name = "contacts.local"
+        columns = " ".join(f"c_contacts[{k}]" for k in (7, 8, 10, 11, 12, 13, 14, 15))
+        fmt = " ".join(["%.17g"] * 8)
+        self.command(f'write_dump all local {name} {columns} modify format "{fmt}"')
+        if self.rank != 0:
+            return np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+        lines = Path(name).read_text().splitlines()
+        start = next(k for k, line in enumerate(lines) if line.startswith("ITEM: ENTRIES")) + 1
+        table = np.array([line.split() for line in lines[start:] if line.strip()], dtype=np.float64).reshape(-1, 8)
+        if len(table) != count:
+            raise ExternalCodeError(f"LIGGGHTS: {len(table)} contacts gathered from the ranks, {count} counted")
+        return table[:, 0:2].astype(np.int64), table[:, 2:5], table[:, 5:8]
 
     def wall_force(self, k: int) -> FloatArray:
         """Force (N) of the wall fix ``wall<k>`` on every sphere, (n_atoms, 3) in atom-tag order.
@@ -488,8 +528,11 @@ class LiggghtsLibrary:
         torque = np.ascontiguousarray(torque, dtype=np.float64).reshape(n, 3)
         old_force = self._fluid_force if self._fluid_force is not None else np.zeros((n, 3))
         old_torque = self._fluid_torque if self._fluid_torque is not None else np.zeros((n, 3))
-        self._pull("dragforce_cm", force)
-        self._pull("hdtorque_cm", torque)
+        if self.size > 1:
+            self._pull_atom_loads(force, torque)
+        else:
+            self._pull("dragforce_cm", force)
+            self._pull("hdtorque_cm", torque)
         kick_v = np.zeros((n, 3))
         kick_l = np.zeros((n, 3))
         if dt is not None and old_force.shape == force.shape:
@@ -505,6 +548,65 @@ class LiggghtsLibrary:
         self._fluid_force = force.copy()
         self._fluid_torque = torque.copy()
         return kick_v, kick_l
+
+    def atom_weights(self) -> tuple[npt.NDArray[np.int64], FloatArray, float]:
+        """Split of a body load over the body's spheres: body (0-based, -1 none) and weight of each
+        sphere (atom-tag order), and the largest residual of the two conditions below.
+
+        The weights w_i of the spheres of one body solve sum w_i = 1 and sum w_i (x_i - x_cm) = 0
+        (least norm, ``numpy.linalg.pinv``): forces w_i F and torques w_i T on the spheres then add
+        up to the body force F and torque T in every orientation, since x_i - x_cm turns rigidly
+        with the body (LIGGGHTS's body torque is the sum of (x_i - x_cm) x f_i + t_i,
+        ``FixMultisphere::calc_force``). Read once: rigid bodies keep them.
+        """
+        n_atoms = self.n_atoms
+        if self._weights is not None and len(self._weights[0]) == n_atoms:
+            return self._weights
+        body = self.atom_body() - 1
+        x = self.atom_position()
+        xcm = self.body_vector("xcm")
+        weight = np.zeros(n_atoms)
+        residual = 0.0
+        if self.rank == 0 and n_atoms:
+            order = np.argsort(body, kind="stable")
+            first = np.searchsorted(body[order], np.arange(len(xcm) + 1))
+            for b in range(len(xcm)):
+                atoms = order[first[b] : first[b + 1]]
+                if not len(atoms):
+                    continue
+                r = x[atoms] - xcm[b]
+                periodic = self.periodic_lengths > 0.0
+                if periodic.any():
+                    r[:, periodic] -= self.periodic_lengths[periodic] * np.round(r[:, periodic]
+                                                                                 / self.periodic_lengths[periodic])
+                a = np.vstack([np.ones(len(atoms)), r.T])
+                w = np.linalg.pinv(a) @ np.array([1.0, 0.0, 0.0, 0.0])
+                weight[atoms] = w
+                scale = max(1.0, float(np.abs(r).max()))
+                residual = max(residual, float(np.abs(a @ w - [1.0, 0.0, 0.0, 0.0]).max()) / scale)
+        self._weights = (body, weight, residual)
+        return self._weights
+
+    def _pull_atom_loads(self, force: FloatArray, torque: FloatArray) -> None:
+        """Body loads as sphere loads (``fix couple/cfd/force``'s per-atom ``dragforce`` and
+        ``hdtorque``), on MPI ranks.
+
+        ``fix multisphere`` keeps its per-body ``dragforce_cm``/``hdtorque_cm`` with the body's
+        owner only (``comm_none``): a body that moves to another rank arrives without its load.
+        Per-atom properties move with their spheres, so the load stays on the body whichever rank
+        owns it; the split is :meth:`atom_weights`.
+        """
+        body, weight, _ = self.atom_weights()
+        if not len(body):
+            return
+        inside = body >= 0
+        f_atom = np.zeros((len(body), 3))
+        t_atom = np.zeros((len(body), 3))
+        if self.rank == 0:
+            f_atom[inside] = weight[inside, None] * force[body[inside]]
+            t_atom[inside] = weight[inside, None] * torque[body[inside]]
+        self._pull("dragforce", f_atom, kind="vector-atom")
+        self._pull("hdtorque", t_atom, kind="vector-atom")
 
     def close(self) -> None:
         """Close the instance (flushes the log)."""

@@ -106,7 +106,7 @@ class LiggghtsParticipant(DemParticipant):
         Raises
         ------
         CaseError
-            No grains, ``coupling.dem_ranks`` above 1, or initial overlaps above 1 % of the
+            No grains, or initial overlaps above 1 % of the
             smaller radius (refused before LIGGGHTS starts, as on the native path).
         ExternalCodeError
             LIGGGHTS failed (its own error line).
@@ -114,9 +114,6 @@ class LiggghtsParticipant(DemParticipant):
         self.finalize()
         if case.grains is None:
             raise CaseError(f"{case.source_path}: grains: the LIGGGHTS participant needs [grains]")
-        if case.coupling.dem_ranks != 1:
-            raise CaseError(f"{case.source_path}: coupling.dem_ranks: LIGGGHTS runs serially here (1 rank), "
-                            f"got {case.coupling.dem_ranks}")
         if bodies is None:
             bodies = initial_bodies(case)
         check_initial_state(case, bodies)

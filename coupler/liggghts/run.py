@@ -137,6 +137,10 @@ def open_session(
         wall_planes=inp.wall_planes if contacts else (),
         timeout=timeout,
         cwd=str(work.resolve()),
+        ranks=case.coupling.dem_ranks,
+        periodic_lengths=tuple(
+            float(case.domain.upper[a] - case.domain.lower[a])
+            if case.boundaries.face(f"{'xyz'[a]}_min").type == "periodic" else 0.0 for a in range(3)),
     )
     return worker, inp
 

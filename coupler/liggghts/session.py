@@ -79,6 +79,16 @@ class LiggghtsSession:
         The wall fixes' planes, axis and position (m), as ``LiggghtsInput.wall_planes``:
         :meth:`contacts` lists the sphere-wall contacts from them (the script must store the
         wall forces, ``write_input(contacts=True)``).
+    periodic_lengths : (3,) floats
+        Box length (m) of each periodic axis, 0 for the others: on MPI ranks the fluid loads go
+        to the spheres (``LiggghtsLibrary.atom_weights``), whose offsets from the centre of
+        mass are taken to the nearest image.
+
+    Notes
+    -----
+    Under ``mpirun`` every rank builds the same session and runs the same calls (see
+    :func:`coupler.liggghts.worker.serve_ranks`); every per-body read is LIGGGHTS's sum over
+    the ranks, so each rank holds the whole state; writes take rank 0's values.
     """
 
     def __init__(
@@ -96,13 +106,14 @@ class LiggghtsSession:
         position_tolerance: float = 1.0e-9,
         library: str = LIBRARY_NAME,
         wall_planes: tuple[tuple[int, float], ...] = (),
+        periodic_lengths: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         self.dt = float(dt)
         self.wall_planes = tuple((int(a), float(v)) for a, v in wall_planes)
         self.steps = 0
         self.n = len(np.asarray(position))
         self.n_fixed = int(n_fixed_bodies)
-        self.lib = LiggghtsLibrary(log_path, screen_path, library=library)
+        self.lib = LiggghtsLibrary(log_path, screen_path, library=library, periodic_lengths=periodic_lengths)
         self.lib.file(script)
         self.lib.run(1, setup=True)
         total = self.lib.n_bodies
@@ -179,7 +190,13 @@ class LiggghtsSession:
         """Map the orchestrator's :class:`~coupler.liggghts.shared.SharedBodies` file; returns the
         number of bodies its blocks must hold (moving bodies, then the fixed bed)."""
         total = self.n + self.n_fixed
-        self._shared = SharedBodies(total, path)
+        if self.lib.rank == 0:
+            self._shared = SharedBodies(total, path)
+        else:
+            # the other ranks get the same values into blocks of their own: LIGGGHTS's reads are
+            # MPI_Allreduce sums, whose receive buffers must not be one memory on two ranks
+            self._shared = SharedBodies(total)
+            self._shared.unlink()
         return total
 
     def exchange(self, n_steps: int, loads_changed: bool, refresh: bool = False) -> float:

@@ -24,6 +24,11 @@ gives no answer in time, dead or alive-but-stopped (SIGSTOP), is killed and repo
 one line. Without an explicit limit it is sized from the measured time per DEM step:
 :func:`call_timeout`.
 
+MPI ranks (``ranks`` > 1). The child is ``mpirun -np N python -c ...`` in its own session,
+killed with its parent; each rank is killed with mpirun. Rank 0 connects back over a Unix
+socket and relays every call to the other ranks (:func:`serve_ranks`, through
+:mod:`coupler.liggghts.mpi`); all ranks run it, and an error on any rank is the answer.
+
 Protocol (pickled tuples over a ``multiprocessing.connection.Connection``): the first
 message is ``(engine, args, kwargs, cwd)``; then ``("call", method, args, kwargs)`` ->
 ``("ok", result)`` or ``("raise", type_name, message)``; ``("close",)`` -> ``("ok", None)``
@@ -39,10 +44,12 @@ import json
 import math
 import multiprocessing.connection
 import os
+import pickle
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import traceback
 import weakref
@@ -60,6 +67,7 @@ __all__ = [
     "LiggghtsWorker",
     "call_timeout",
     "serve",
+    "serve_ranks",
 ]
 
 _ENGINE = "coupler.liggghts.session:LiggghtsSession"
@@ -80,6 +88,11 @@ SPIN_SECONDS = 0.0
 STARTUP_FLOOR = 60.0
 
 _PR_SET_PDEATHSIG = 1
+
+_CHILD_RANKS = (
+    "import sys, json; sys.path[:0] = json.loads(sys.argv[1]); "
+    "from coupler.liggghts.worker import _child_ranks_main; _child_ranks_main(sys.argv[2])"
+)
 
 _CHILD = (
     "import sys, json; sys.path[:0] = json.loads(sys.argv[1]); "
@@ -170,6 +183,93 @@ def serve(conn: multiprocessing.connection.Connection, engine: str, args: tuple,
     conn.close()
 
 
+def _pdeathsig() -> None:
+    """In a child before ``exec``: be killed when the parent dies (Linux)."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+
+
+def _child_ranks_main(address: str) -> None:
+    """Entry of each rank under ``mpirun``: rank 0 connects to the orchestrator, all serve."""
+    from coupler.liggghts.mpi import Mpi
+
+    # killed with mpirun (which is killed with the orchestrator)
+    _die_with_parent(os.getppid())
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    mpi = Mpi()
+    conn = None
+    if mpi.rank == 0:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        sock.connect(address)
+        conn = multiprocessing.connection.Connection(sock.detach())
+    try:
+        serve_ranks(conn, mpi)
+    finally:
+        mpi.finalize()
+
+
+def _outcome(mpi: Any, run: Any) -> tuple:
+    """Run ``run()`` on every rank; rank 0 gets its own result or the first rank's exception."""
+    try:
+        result: tuple = ("ok", run())
+    except Exception as exc:
+        result = ("raise", type(exc).__name__, str(exc) or traceback.format_exc(limit=2))
+    mine = b"" if result[0] == "ok" else pickle.dumps(result)
+    parts = mpi.gather_bytes(mine)
+    if parts is None:
+        return result
+    for rank, part in enumerate(parts):
+        if part:
+            failed = pickle.loads(part)
+            return failed if rank == 0 else ("raise", failed[1], f"rank {rank}: {failed[2]}")
+    return result
+
+
+def serve_ranks(conn: multiprocessing.connection.Connection | None, mpi: Any) -> None:
+    """Main loop of the ranks of an MPI worker (:class:`coupler.liggghts.mpi.Mpi` ``mpi``).
+
+    Rank 0 (``conn`` given) receives each message of the orchestrator and broadcasts it; every
+    rank then runs the same engine method (LIGGGHTS's library calls are collective), and rank 0
+    answers with its own result, or with the error of the first rank that raised. An end of the
+    connection closes all ranks.
+    """
+    root = mpi.rank == 0
+
+    def receive() -> tuple:
+        message: tuple | None = None
+        if root:
+            assert conn is not None
+            try:
+                message = conn.recv()
+            except (EOFError, OSError):
+                message = ("eof",)
+        return pickle.loads(mpi.bcast_bytes(pickle.dumps(message) if root else None, wait=True))
+
+    engine, args, kwargs, cwd, _spin = receive()
+    if cwd is not None:
+        os.chdir(cwd)
+    holder: list[Any] = []
+    reply = _outcome(mpi, lambda: holder.append(_load(engine)(*args, **kwargs)))
+    if root:
+        conn.send(reply)
+    while True:
+        message = receive()
+        if message[0] in ("close", "eof"):
+            reply = _outcome(mpi, lambda: holder[0].close() if holder and hasattr(holder[0], "close") else None)
+            if root and message[0] == "close":
+                conn.send(("ok", None))
+            break
+        _, method, margs, mkwargs = message
+        if not holder:
+            reply = ("raise", "ExternalCodeError", "LIGGGHTS: the engine was not built")
+        else:
+            reply = _outcome(mpi, lambda m=method, a=margs, k=mkwargs: getattr(holder[0], m)(*a, **k))
+        if root:
+            conn.send(reply)
+    if root:
+        conn.close()
+
+
 def _child_main(fd: int, parent_pid: int) -> None:
     """Entry of the child interpreter (see the module docstring)."""
     _die_with_parent(parent_pid)
@@ -224,6 +324,10 @@ class LiggghtsWorker:
         Seconds each side polls without sleeping before it blocks on the socket (this side
         while the child steps, the child after an answer), 0: block at once. See
         :data:`SPIN_SECONDS`.
+    ranks : int
+        MPI ranks of LIGGGHTS (``coupling.dem_ranks``). Above 1 the child is ``mpirun -np N``
+        (loopback-only, :func:`coupler.foam.runner.mpirun_prefix`) and every rank builds the
+        engine; rank 0 talks to this side (:func:`serve_ranks`).
 
     Examples
     --------
@@ -240,6 +344,7 @@ class LiggghtsWorker:
         timeout: float | None = None,
         cwd: str | Path | None = None,
         spin: float = SPIN_SECONDS,
+        ranks: int = 1,
         **kwargs: Any,
     ) -> None:
         if error_files is None:
@@ -248,11 +353,23 @@ class LiggghtsWorker:
         self.timeout = timeout
         #: Longest measured wall time per DEM step (s), from the start and the calls with steps.
         self.seconds_per_step = 0.0
-        parent, child = socket.socketpair()
+        self.ranks = int(ranks)
         paths = [p for p in sys.path if p]
-        command = [sys.executable, "-c", _CHILD, json.dumps(paths), str(child.fileno()), str(os.getpid())]
         self._closed = False
         started = time.perf_counter()
+        if self.ranks > 1:
+            self._start_ranks(paths, startup_timeout if timeout is None else max(timeout, STARTUP_FLOOR))
+        else:
+            self._start_serial(paths)
+        self.spin = float(spin)
+        self._send((engine, args, kwargs, None if cwd is None else str(cwd), self.spin))
+        self._answer(startup_timeout if timeout is None else max(timeout, STARTUP_FLOOR), "starting")
+        # the start ran LIGGGHTS's first (setup) step: an upper bound of a step's time
+        self.seconds_per_step = time.perf_counter() - started
+
+    def _start_serial(self, paths: list[str]) -> None:
+        parent, child = socket.socketpair()
+        command = [sys.executable, "-c", _CHILD, json.dumps(paths), str(child.fileno()), str(os.getpid())]
         try:
             self._process = subprocess.Popen(command, pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL,
                                              close_fds=True)
@@ -264,11 +381,49 @@ class LiggghtsWorker:
         self._conn = multiprocessing.connection.Connection(parent.detach())
         # a forgotten worker is killed when this object goes or the interpreter exits
         self._finalizer = weakref.finalize(self, _end, self._process)
-        self.spin = float(spin)
-        self._send((engine, args, kwargs, None if cwd is None else str(cwd), self.spin))
-        self._answer(startup_timeout if timeout is None else max(timeout, STARTUP_FLOOR), "starting")
-        # the start ran LIGGGHTS's first (setup) step: an upper bound of a step's time
-        self.seconds_per_step = time.perf_counter() - started
+
+    def _start_ranks(self, paths: list[str], limit: float) -> None:
+        """``mpirun -np N python -c ...``: rank 0 connects back over a Unix socket (Open MPI does not
+        pass other file descriptors to its ranks)."""
+        from coupler.foam.runner import mpirun_prefix
+
+        folder = tempfile.mkdtemp(prefix="coupler-liggghts-")
+        address = os.path.join(folder, "worker.sock")
+        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            listener.bind(address)
+            listener.listen(1)
+            command = [*mpirun_prefix(self.ranks, dict(os.environ)), sys.executable, "-c", _CHILD_RANKS,
+                       json.dumps(paths), address]
+            try:
+                # its own session (a Ctrl-C reaches the orchestrator only); killed with its parent
+                self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, close_fds=True,
+                                                 start_new_session=True, preexec_fn=_pdeathsig)
+            except OSError as exc:
+                raise ExternalCodeError(f"LIGGGHTS worker: cannot start mpirun ({exc.strerror})") from None
+            self._finalizer = weakref.finalize(self, _end, self._process)
+            end = time.perf_counter() + limit
+            listener.settimeout(0.2)
+            while True:
+                try:
+                    accepted, _ = listener.accept()
+                    break
+                except TimeoutError:
+                    if self._process.poll() is not None:
+                        self._conn = None
+                        raise self._died() from None
+                    if time.perf_counter() > end:
+                        self._kill()
+                        raise ExternalCodeError(f"LIGGGHTS worker: mpirun's rank 0 did not connect within "
+                                                f"{limit:g} s{self._where()}") from None
+            accepted.setblocking(True)
+            self._conn = multiprocessing.connection.Connection(accepted.detach())
+        finally:
+            listener.close()
+            with contextlib.suppress(OSError):
+                os.unlink(address)
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)
 
     @property
     def pid(self) -> int:

@@ -442,6 +442,8 @@ def write_input(
     # where the worker runs. Everything below is a number or a keyword written here.
     values = {
         "boundary": _boundary(case),
+        # one rank: one process box; N ranks (coupling.dem_ranks): LIGGGHTS's own grid of the box
+        "processors": "1 1 1" if case.coupling.dem_ranks == 1 else "* * *",
         "box": box,
         "n_types": str(wall_type),
         "skin": _g(0.5 * smallest),
