@@ -358,7 +358,8 @@ class LiggghtsWorker:
         self._closed = False
         started = time.perf_counter()
         if self.ranks > 1:
-            self._start_ranks(paths, startup_timeout if timeout is None else max(timeout, STARTUP_FLOOR))
+            self._start_ranks(paths, startup_timeout if timeout is None else max(timeout, STARTUP_FLOOR),
+                              None if cwd is None else str(cwd))
         else:
             self._start_serial(paths)
         self.spin = float(spin)
@@ -382,9 +383,9 @@ class LiggghtsWorker:
         # a forgotten worker is killed when this object goes or the interpreter exits
         self._finalizer = weakref.finalize(self, _end, self._process)
 
-    def _start_ranks(self, paths: list[str], limit: float) -> None:
+    def _start_ranks(self, paths: list[str], limit: float, cwd: str | None) -> None:
         """``mpirun -np N python -c ...``: rank 0 connects back over a Unix socket (Open MPI does not
-        pass other file descriptors to its ranks)."""
+        pass other file descriptors to its ranks). mpirun's output goes to ``cwd/mpirun.log``."""
         from coupler.foam.runner import mpirun_prefix
 
         folder = tempfile.mkdtemp(prefix="coupler-liggghts-")
@@ -395,12 +396,16 @@ class LiggghtsWorker:
             listener.listen(1)
             command = [*mpirun_prefix(self.ranks, dict(os.environ)), sys.executable, "-c", _CHILD_RANKS,
                        json.dumps(paths), address]
+            # mpirun's own messages (an aborted job's banner) go to a file, not the user's terminal
+            output = open(os.path.join(cwd, "mpirun.log") if cwd is not None else os.devnull, "wb")  # noqa: SIM115
             try:
                 # its own session (a Ctrl-C reaches the orchestrator only); killed with its parent
-                self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, close_fds=True,
-                                                 start_new_session=True, preexec_fn=_pdeathsig)
+                self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=output, stderr=output,
+                                                 close_fds=True, start_new_session=True, preexec_fn=_pdeathsig)
             except OSError as exc:
                 raise ExternalCodeError(f"LIGGGHTS worker: cannot start mpirun ({exc.strerror})") from None
+            finally:
+                output.close()
             self._finalizer = weakref.finalize(self, _end, self._process)
             end = time.perf_counter() + limit
             listener.settimeout(0.2)

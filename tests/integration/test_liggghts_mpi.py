@@ -176,3 +176,24 @@ def test_coupled_native_liggghts_on_2_ranks_matches_1_rank(tmp_path):
           f"end speed {v1[-1, 2]:.5f} / {v2[-1, 2]:.5f} m/s")
     assert p1[0, 2] - p1[-1, 2] > 1e-3
     assert gap < 1e-9
+
+
+def test_liggghts_error_on_2_ranks_is_one_line_and_leaves_no_rank(tmp_path):
+    """A LIGGGHTS error under mpirun: the worker raises LIGGGHTS's own line (mpirun's banner goes to
+    mpirun.log), and no rank is left running."""
+    require_liggghts()
+    import subprocess
+
+    from coupler.errors import ExternalCodeError
+    from coupler.liggghts.worker import LiggghtsWorker
+
+    (tmp_path / "in.bad").write_text("bogus_command 1 2\n")
+    with pytest.raises(ExternalCodeError, match=r"^LIGGGHTS: ERROR: Unknown command: bogus_command") as info:
+        LiggghtsWorker(str(tmp_path / "in.bad"), log_path=str(tmp_path / "log"), screen_path=str(tmp_path / "screen"),
+                       position=[[0.0, 0.0, 0.0]], velocity=[[0.0, 0.0, 0.0]], omega=[[0.0, 0.0, 0.0]],
+                       quaternion=[[1.0, 0.0, 0.0, 0.0]], principal_moments=[[1.0, 1.0, 1.0]], n_fixed_bodies=0,
+                       dt=1e-5, ranks=2, cwd=str(tmp_path))
+    assert "\n" not in str(info.value)
+    assert (tmp_path / "mpirun.log").exists()
+    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+    assert not left
