@@ -7,6 +7,10 @@ under CI=true a missing LIGGGHTS fails them.
 
 from __future__ import annotations
 
+import contextlib
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import CASES, require_liggghts
@@ -182,8 +186,6 @@ def test_liggghts_error_on_2_ranks_is_one_line_and_leaves_no_rank(tmp_path):
     """A LIGGGHTS error under mpirun: the worker raises LIGGGHTS's own line (mpirun's banner goes to
     mpirun.log), and no rank is left running."""
     require_liggghts()
-    import subprocess
-
     from coupler.errors import ExternalCodeError
     from coupler.liggghts.worker import LiggghtsWorker
 
@@ -195,5 +197,10 @@ def test_liggghts_error_on_2_ranks_is_one_line_and_leaves_no_rank(tmp_path):
                        dt=1e-5, ranks=2, cwd=str(tmp_path))
     assert "\n" not in str(info.value)
     assert (tmp_path / "mpirun.log").exists()
-    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+    # the ranks work in tmp_path: none is left there
+    left = []
+    for proc in Path("/proc").iterdir():
+        with contextlib.suppress(OSError):
+            if proc.name.isdigit() and os.readlink(proc / "cwd") == str(tmp_path):
+                left.append(proc.name)
     assert not left
