@@ -7,7 +7,9 @@ loads it itself.
 
 What it does, and the facts of LIGGGHTS 3.8 it relies on (measured on Debian's build):
 
-* open with ``lammps_open_no_mpi`` and ``-log FILE -screen FILE`` (``-screen none``
+* open with ``lammps_open_no_mpi`` (one rank) or, under ``mpirun``, ``lammps_open`` on
+  ``MPI_COMM_WORLD`` (every rank builds the same instance and makes the same calls, see
+  :func:`coupler.liggghts.worker.serve_ranks`), with ``-log FILE -screen FILE`` (``-screen none``
   segfaults); the library is loaded with ``RTLD_GLOBAL``;
 * per-body state through the CFD coupling interface (``fix couple/cfd couple_every 0
   mpi`` + ``fix couple/cfd/force``): ``data_liggghts_to_of`` (a C++ symbol, called by
@@ -184,7 +186,12 @@ def quaternion_from_axes(ex: FloatArray, ey: FloatArray, ez: FloatArray) -> Floa
 
 
 class LiggghtsLibrary:
-    """One LIGGGHTS instance in this process (serial, no MPI).
+    """One LIGGGHTS instance in this process: serial, or this rank's part of an MPI run.
+
+    On ranks (Open MPI's ``OMPI_COMM_WORLD_SIZE`` > 1) every read of per-body or per-atom data is
+    LIGGGHTS's sum over the ranks (each rank adds what it owns), so every rank gets the whole
+    array; every write passes rank 0's values and zeros on the others (LIGGGHTS sums those too);
+    the fluid loads go to the spheres (:meth:`atom_weights`); contacts are gathered on rank 0.
 
     Parameters
     ----------
@@ -192,6 +199,8 @@ class LiggghtsLibrary:
         LIGGGHTS's log file and the file its screen output goes to.
     library : str
         Shared library to load (default :data:`LIBRARY_NAME`).
+    periodic_lengths : (3,) floats
+        Box length (m) of each periodic axis, 0 for the others (used by :meth:`atom_weights`).
 
     Notes
     -----
