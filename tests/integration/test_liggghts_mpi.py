@@ -127,7 +127,6 @@ def _pour(tmp_path, seed: int, ranks: int) -> tuple[float, float, int]:
     return settled_height(p), float(np.linalg.norm(v, axis=1).max()), len(pairs)
 
 
-@pytest.mark.slow
 def test_small_bed_pour_same_on_1_and_2_ranks(tmp_path):
     """The small bed pour on 1 and 2 ranks: the mean settled height over three seeds within 5 %, the
     tolerance of tests/integration/test_liggghts_paths.py's pour comparison and for the same reason:
@@ -135,7 +134,8 @@ def test_small_bed_pour_same_on_1_and_2_ranks(tmp_path):
     part after the first contacts (one seed's height moves by about 4 %); the mean of three has about
     2.3 % of that spread, 5 % is twice it. Both settle (largest speed below 1e-2 m/s) and the
     2-rank contact lists, gathered from both ranks, are as long as the serial ones within the same
-    spread. About 60 s on the shared 2-core machine."""
+    spread. Measured (seeds 7, 8, 9): 0.0804 / 0.0804, 0.0821 / 0.0821, 0.0780 / 0.0779 m;
+    16 s for the six pours on the shared 2-core machine."""
     require_liggghts()
     rows = {(seed, ranks): _pour(tmp_path, seed, ranks) for seed in (7, 8, 9) for ranks in (1, 2)}
     for seed in (7, 8, 9):
