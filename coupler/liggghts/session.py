@@ -100,6 +100,8 @@ class LiggghtsSession:
         self.dt = float(dt)
         self.wall_planes = tuple((int(a), float(v)) for a, v in wall_planes)
         self.steps = 0
+        self._elapsed = 0.0  # time (s) at the last change of the step
+        self._steps_at_dt = 0
         self.n = len(np.asarray(position))
         self.n_fixed = int(n_fixed_bodies)
         self.lib = LiggghtsLibrary(log_path, screen_path, library=library)
@@ -139,7 +141,7 @@ class LiggghtsSession:
     @property
     def time(self) -> float:
         """Simulated time (s) since the initial state."""
-        return self.steps * self.dt
+        return self._elapsed + (self.steps - self._steps_at_dt) * self.dt
 
     def advance(self, n_steps: int) -> float:
         """Advance ``n_steps`` DEM steps; returns the new time (s)."""
@@ -349,6 +351,23 @@ class LiggghtsSession:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ExternalCodeError(f"LIGGGHTS: timestep must be > 0 (got {dt})")
         self.lib.command(f"timestep {float(dt)!r}")
+        # LIGGGHTS's integrators (fix multisphere's dtv, dtf) keep the step of the last setup:
+        # the ``timestep`` command alone leaves them, and the ``pre no`` runs never redo it, so the
+        # velocities would go on with the old step while the clock took the new one (a sphere
+        # settled 1.3 % fast after the loop shortened the step). A setup run (``run 0``) re-reads
+        # it. Its force evaluation takes in the loads already set, so a half kick of a load change
+        # still pending in vcm / angmom (see set_fluid_loads) is taken out first: the next step's
+        # first half kick now uses the new loads itself.
+        self._now = None
+        if np.any(self._pending_v) or np.any(self._pending_l):
+            full = self.lib.motion()
+            self.lib.set_motion(velocity=full["velocity"] - self._pending_v,
+                                angular_momentum=full["angular_momentum"] - self._pending_l)
+            self._pending_v[...] = 0.0
+            self._pending_l[...] = 0.0
+        self.lib.command("run 0")
+        self._elapsed = self.time
+        self._steps_at_dt = self.steps
         self.dt = float(dt)
 
     def close(self) -> None:
