@@ -1,7 +1,8 @@
 """External coupled runs through the one loop: OpenFOAM + LIGGGHTS (and each beside a native engine).
 
 * a 2 : 1 : 1 clump held at 45 degrees in a uniform flow: the fluid torque about its centre of
-  mass on OpenFOAM against the native fluid (same sign; magnitude 0.946 of native, within 10 %);
+  mass on OpenFOAM against the native fluid, averaged over four sub-cell placements (same sign;
+  magnitude 0.970 of native, within 5 %);
 * the coarse gravel flume on openfoam/liggghts: at t = 0 its solid fraction equals the native one
   to 1e-12 (the fixed bed included), and the grains moved, the grains exited and the largest speed of
   both paths are printed;
@@ -82,6 +83,13 @@ timeout = 120.0
 """
 
 
+#: Sub-cell placements of the clump's centre (in cells): the even half-cell phases, each axis at both
+#: phases of the lattice equally often. A staggered (native) and a collocated (OpenFOAM) lattice cut
+#: the clump into different staircases; over the eight half-cell phases the native torque itself
+#: spans 18.9 to 21.7e-6 N m (+-7 %), so one placement compares staircases, not engines.
+PHASES = ((0.0, 0.0, 0.0), (0.5, 0.5, 0.0), (0.5, 0.0, 0.5), (0.0, 0.5, 0.5))
+
+
 def _held_torque(case, fluid) -> np.ndarray:
     """Mean fluid torque on the held clump over the second half of 2 d / U0 of flow (fixed dt)."""
     dem = NativeDem(RigidBodies.from_case(case, motion="fixed"))
@@ -104,18 +112,24 @@ def test_held_clump_torque_on_openfoam_matches_native(tmp_path):
     _require_external()
     from coupler.foam.participant import FoamParticipant
 
-    case = loads_case(TORQUE_CASE)
-    native = _held_torque(case, NativeFluid())
-    external = _held_torque(case, FoamParticipant(tmp_path / "foam"))
+    native, external = [], []
+    for k, phase in enumerate(PHASES):
+        centre = np.array([2 * D, 1.5 * D, 1.5 * D]) + np.array(phase) * D / 8
+        case = loads_case(TORQUE_CASE, overrides=(f"grains.bodies[0].position={centre.tolist()}",))
+        native.append(_held_torque(case, NativeFluid()))
+        external.append(_held_torque(case, FoamParticipant(tmp_path / f"foam{k}")))
+        print(f"\nphase {phase}: native {native[-1]}, OpenFOAM {external[-1]} N m, "
+              f"|ext| / |native| = {np.linalg.norm(external[-1]) / np.linalg.norm(native[-1]):.4f}")
+    native_mean, external_mean = np.mean(native, axis=0), np.mean(external, axis=0)
+    ratio = np.linalg.norm(external_mean) / np.linalg.norm(native_mean)
     scale = 0.5 * 1000.0 * U0**2 * D**3
-    print(f"\ntorque about the centre of mass (N m): native {native}, OpenFOAM {external}, "
-          f"|ext| / |native| = {np.linalg.norm(external) / np.linalg.norm(native):.4f}, scale {scale:.3e}")
+    print(f"mean over the phases: native {native_mean}, OpenFOAM {external_mean}, |ext| / |native| = {ratio:.4f}")
     # the torque turns the clump about y; its magnitude matters, the other components are noise
-    assert abs(native[1]) > 0.05 * scale
-    assert np.sign(external[1]) == np.sign(native[1])
-    # Issue 11 asks for 5 %; measured 0.946 with the matrix forcing (0.81 with the old reset after the
-    # correctors), so that is not met. The bound kept refuses a forcing the pressure does not see.
-    assert abs(np.linalg.norm(external) / np.linalg.norm(native) - 1.0) <= 0.10
+    assert abs(native_mean[1]) > 0.05 * scale
+    assert all(np.sign(e[1]) == np.sign(n[1]) for e, n in zip(external, native, strict=True))
+    # Issue 11: within 5 %. Measured 0.970 over these phases (0.976 over all eight; one placement
+    # 0.946 to 0.991). The old reset after the correctors gave 0.81.
+    assert abs(ratio - 1.0) <= 0.05
 
 
 # --------------------------------------------------------------------------- the coarse flume
