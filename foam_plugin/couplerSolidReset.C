@@ -7,6 +7,7 @@
 #include "fvMesh.H"
 #include "surfaceFields.H"
 #include "surfaceInterpolate.H"
+#include "fvcGrad.H"
 #include "addToRunTimeSelectionTable.H"
 
 namespace Foam
@@ -36,6 +37,7 @@ Foam::fv::couplerSolidReset::couplerSolidReset
     limitField_(false),
     sumMomentum_(false),
     matrixForcing_(true),
+    incremental_(true),
     lastTimeIndex_(-1),
     constrainTimeIndex_(-1),
     matrixForce_(mesh.nCells(), Zero),
@@ -89,6 +91,7 @@ bool Foam::fv::couplerSolidReset::read(const dictionary& dict)
             << "' unknown (valid: matrix correct)" << exit(FatalIOError);
     }
     matrixForcing_ = (forcing == "matrix");
+    incremental_ = coeffs_.getOrDefault<Switch>("incremental", true);
     fieldNames_ = wordList(1, coeffs_.getOrDefault<word>("U", "U"));
     applied_.setSize(1, false);
     if (rhoSolid_ <= 0 || rhoFluid_ <= 0)
@@ -182,6 +185,16 @@ void Foam::fv::couplerSolidReset::constrain
     const scalarField A(eqn.A()().primitiveField());
     const vectorField H(eqn.H()().primitiveField());
 
+    // Incremental limit rows on a kinematic matrix: grad(p^n), the start-of-step pressure
+    // the predictor uses (pimpleFoam's fvc::grad(p)).
+    const bool incremental =
+        incremental_ && !dynamic && mesh_.foundObject<volScalarField>("p");
+    vectorField gradP;
+    if (incremental)
+    {
+        gradP = fvc::grad(mesh_.lookupObject<volScalarField>("p"))().primitiveField();
+    }
+
     labelList fullCells(nFull);
     vectorField fullValues(nFull);
     nFull = 0;
@@ -199,6 +212,10 @@ void Foam::fv::couplerSolidReset::constrain
         {
             // Eq. (1), first term: the residual of the unconstrained row at U = Us.
             matrixForce_[celli] = scale*V[celli]*(H[celli] - A[celli]*us[celli]);
+            if (incremental)
+            {
+                matrixForce_[celli] -= scale*V[celli]*gradP[celli];
+            }
             matrixCoeff_[celli] = scale*V[celli]*A[celli];
             matrixLimit_[celli] = 1;
             fullCells[nFull] = celli;
@@ -218,6 +235,16 @@ void Foam::fv::couplerSolidReset::constrain
     if (nFull)
     {
         eqn.setValues(fullCells, fullValues);
+        if (incremental)
+        {
+            // after setValues (which sets source = diag Us): H = A Us + grad p^n in the row only;
+            // the neighbours keep Us as their fixed neighbour value
+            forAll(fullCells, i)
+            {
+                const label celli = fullCells[i];
+                source[celli] += V[celli]*gradP[celli];
+            }
+        }
     }
 }
 

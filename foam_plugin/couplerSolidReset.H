@@ -45,6 +45,20 @@ Description
     is then (1 - w) u* + w Us with u* = (H - grad p)/A the unconstrained
     velocity, so correct(U) leaves blended cells as they are and resets
     only the limit cells (U = Us after the pressure gradient moved them).
+    Incremental limit rows (incremental yes, the default; pimpleFoam's
+    kinematic matrix with its field p): the limit row's source also gets
+    V grad(p^n), the pressure gradient at the start of the step, so that
+    HbyA = Us + grad(p^n)/A there and the corrected U = Us + (grad p^n -
+    grad p^{n+1})/A, as the native fluid's incremental projection of a
+    reset prediction that already carried -grad P^n (u^F = us, u = us -
+    dt/rho grad(P^{n+1} - P^n)).  Without it the limit cell's flux carries
+    -grad(p)/A of the whole pressure, a leak through the grain of order
+    dt |grad p|: a held sphere's drag came out 2.2 % above the native one
+    at the coupled tests' step and 1.3 % at half of it.  The predictor
+    then gives U = Us in the limit cells (its -grad p cancels the added
+    source), and Eq. (1)'s first term takes -V grad(p^n) so that (1) is
+    unchanged: rho_f V (H* - A Us - grad p^{n+1}).  interFoam's dynamic
+    matrix (p_rgh, rho in the matrix) keeps the plain limit row.
     With forcing correct the matrix is left alone and correct(U) applies
     Eq. (A.3.70) (or its limit) to the corrected U, the former scheme: the
     pressure never sees the solid and the flux passes through the grain.
@@ -127,6 +141,8 @@ class couplerSolidReset
     bool sumMomentum_;
     //- Force the momentum matrix in constrain(UEqn) (else correct(U) only)
     bool matrixForcing_;
+    //- Limit rows in incremental form, HbyA = Us + grad(p)/A (kinematic p)
+    bool incremental_;
     //- Time index of the last correct(U) (a new step zeroes resetForce)
     label lastTimeIndex_;
     //- Time index of the last constrain(UEqn) (-1: none yet)
