@@ -18,7 +18,10 @@ One advance, ``advance(dt)``:
    limit cell becomes ``U = Us``, a blended row is relaxed towards ``Us`` so that ``H/A`` is
    Eq. (A.3.70) applied to it. The pressure thus sees the solid, as the native fluid's
    projection of its reset prediction does (direct forcing, Uhlmann 2005); after every
-   corrector the limit cells are reset to ``Us`` again.
+   corrector the limit cells are reset to ``Us`` again. On pimpleFoam the limit row is incremental
+   (``HbyA = Us + grad(p^n)/A``), as the native projection of a reset prediction that carries
+   ``-grad P^n``, so no pressure-driven flux leaks through the grain
+   (``foam_plugin/couplerSolidReset.H``, ``incremental``).
 
 A fluid-only participant (``coupled=False``) takes the same single steps of the orchestrator's
 ``dt`` (the loop's step comes from :meth:`stable_dt`, the rule of the native fluid), with no
@@ -44,7 +47,9 @@ The exchange force (``reset_force``, N)
 ---------------------------------------
 The residual of the unconstrained momentum row at ``U = Us``: per limit cell
 ``rho_f V (H* - A Us) + rho_f V A (U_c - Us)`` (``H*``, ``A`` of the row before it was replaced;
-``U_c`` the last corrector's velocity, so the second term is ``-rho_f V grad p``), about
+``U_c`` the last corrector's velocity, so the second term is ``-rho_f V grad p``; with the
+incremental row the first term takes ``-rho_f V grad p^n`` and the second ``rho_f V (grad p^n -
+grad p^{n+1})``, the same sum), about
 ``rho_f V (u* - Us) / dt`` with ``u*`` the velocity the free row would have given, the native
 reset's momentum; per blended cell the relaxation's own force ``rho_f V k (U_c - Us)``
 (``foam_plugin/couplerSolidReset.H``; ``rho_f`` is in the matrix on interFoam).

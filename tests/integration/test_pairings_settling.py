@@ -11,9 +11,13 @@ as the circle of equal area (lambda = 0.222): ``coupler.native.scenes``. The spe
 the centre falls from 5.5 D to 3.5 D above the floor (levelled off, the floor not yet felt).
 
 Acceptance asked by issue 11: the four terminal speeds within 3 % of each other, each within 5 % of
-the reference. Measured: 4.4 % between the extremes (OpenFOAM 2-3 % slower than the native fluid,
-the two DEMs 1.3 % apart) and up to +8.5 % from the reference, so neither is met; the bounds asserted
-below are the ones the measurement uncertainty defends (see each). The table is printed.
+the reference. Measured (this branch, 2 shared cores): native/native 0.1732, native/liggghts 0.1732,
+openfoam/liggghts 0.1674, openfoam/native 0.1674 m/s: the two DEMs now agree to the printed digit on
+either fluid (they were 1.3 % apart: LIGGGHTS kept its integration step after the loop shortened it,
+see tests/integration/test_dem_engines_agree.py), and OpenFOAM is 3.5 % below the native fluid, so the
+3 % is not met; against the reference (0.1578 m/s) native +9.8 %, OpenFOAM +6.1 %, so the 5 % is not
+met either. The bounds asserted below are the ones the measurement uncertainty defends (see each).
+The table is printed.
 """
 
 from __future__ import annotations
@@ -97,8 +101,15 @@ def test_settling_sphere_on_the_four_pairings(tmp_path):
     for pairing, speed in speeds.items():
         print(f"{pairing:20s} {speed:10.4f} {speed / expected:12.4f} {speed / speeds['native/native']:10.4f}")
     values = np.array(list(speeds.values()))
-    # Issue 11 asks for 3 %: not met. Measured (CI, 4 D box): native/native 0.1732, openfoam/liggghts
-    # 0.1703, openfoam/native 0.1682, native/liggghts 0.1755 m/s, largest / smallest = 1.044. Each window
-    # speed carries the ripple of the sphere crossing cells (its two halves differ by up to 2 %), so two
-    # of them may differ by about 3 % without any difference of the engines; 5 % is what is defended.
+    # Same fluid, the two DEMs: one contact-free sphere under held loads integrates alike to round-off
+    # on both (test_dem_engines_agree.py), so their trajectories differ only by round-off the fluid
+    # carries; measured equal to the fourth digit on both fluids. 0.2 % is a sixth of the gap the
+    # stale LIGGGHTS step made (1.3 %).
+    for fluid in ("native", "openfoam"):
+        assert abs(speeds[f"{fluid}/liggghts"] / speeds[f"{fluid}/native"] - 1.0) <= 2e-3, fluid
+    # Issue 11 asks for 3 %: not met. Measured: native/native 0.1732, native/liggghts 0.1732,
+    # openfoam/liggghts 0.1674, openfoam/native 0.1674 m/s, largest / smallest = 1.035 (the fluids).
+    # Each window speed carries the ripple of the sphere crossing cells (its two halves differ by up to
+    # 2 %), so two of them may differ by about 3 % without any difference of the engines; 5 % is what
+    # is defended.
     assert values.max() / values.min() - 1.0 <= 0.05
