@@ -2,7 +2,7 @@
 
 * a 2 : 1 : 1 clump held at 45 degrees in a uniform flow: the fluid torque about its centre of
   mass on OpenFOAM against the native fluid, averaged over four sub-cell placements (same sign;
-  magnitude 0.970 of native, within 5 %);
+  magnitude 1.002 of native, within 5 %);
 * the coarse gravel flume on openfoam/liggghts: at t = 0 its solid fraction equals the native one
   to 1e-12 (the fixed bed included), and the grains moved, the grains exited and the largest speed of
   both paths are printed;
@@ -127,8 +127,9 @@ def test_held_clump_torque_on_openfoam_matches_native(tmp_path):
     # the torque turns the clump about y; its magnitude matters, the other components are noise
     assert abs(native_mean[1]) > 0.05 * scale
     assert all(np.sign(e[1]) == np.sign(n[1]) for e, n in zip(external, native, strict=True))
-    # Issue 11: within 5 %. Measured 0.970 over these phases (0.976 over all eight; one placement
-    # 0.946 to 0.991). The old reset after the correctors gave 0.81.
+    # Issue 11: within 5 %. Measured 1.002 over these phases (one placement 0.977 to 1.022) with the
+    # incremental limit rows; 0.970 (0.946 to 0.986) with the plain ones, 0.827 with the old reset
+    # after the correctors (foam_plugin/couplerSolidReset.H).
     assert abs(ratio - 1.0) <= 0.05
 
 
