@@ -80,6 +80,16 @@ class LiggghtsSession:
         The wall fixes' planes, axis and position (m), as ``LiggghtsInput.wall_planes``:
         :meth:`contacts` lists the sphere-wall contacts from them (the script must store the
         wall forces, ``write_input(contacts=True)``).
+    periodic_lengths : (3,) floats
+        Box length (m) of each periodic axis, 0 for the others: on MPI ranks the fluid loads go
+        to the spheres (``LiggghtsLibrary.atom_weights``), whose offsets from the centre of
+        mass are taken to the nearest image.
+
+    Notes
+    -----
+    Under ``mpirun`` every rank builds the same session and runs the same calls (see
+    :func:`coupler.liggghts.worker.serve_ranks`); every per-body read is LIGGGHTS's sum over
+    the ranks, so each rank holds the whole state; writes take rank 0's values.
     """
 
     def __init__(
@@ -97,13 +107,16 @@ class LiggghtsSession:
         position_tolerance: float = 1.0e-9,
         library: str = LIBRARY_NAME,
         wall_planes: tuple[tuple[int, float], ...] = (),
+        periodic_lengths: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         self.dt = float(dt)
         self.wall_planes = tuple((int(a), float(v)) for a, v in wall_planes)
         self.steps = 0
+        self._elapsed = 0.0  # time (s) at the last change of the step
+        self._steps_at_dt = 0
         self.n = len(np.asarray(position))
         self.n_fixed = int(n_fixed_bodies)
-        self.lib = LiggghtsLibrary(log_path, screen_path, library=library)
+        self.lib = LiggghtsLibrary(log_path, screen_path, library=library, periodic_lengths=periodic_lengths)
         self.lib.file(script)
         self.lib.run(1, setup=True)
         total = self.lib.n_bodies
@@ -141,7 +154,7 @@ class LiggghtsSession:
     @property
     def time(self) -> float:
         """Simulated time (s) since the initial state."""
-        return self.steps * self.dt
+        return self._elapsed + (self.steps - self._steps_at_dt) * self.dt
 
     def advance(self, n_steps: int) -> float:
         """Advance ``n_steps`` DEM steps; returns the new time (s)."""
@@ -182,7 +195,13 @@ class LiggghtsSession:
         """Map the orchestrator's :class:`~coupler.liggghts.shared.SharedBodies` file; returns the
         number of bodies its blocks must hold (moving bodies, then the fixed bed)."""
         total = self.n + self.n_fixed
-        self._shared = SharedBodies(total, path)
+        if self.lib.rank == 0:
+            self._shared = SharedBodies(total, path)
+        else:
+            # the other ranks get the same values into blocks of their own: LIGGGHTS's reads are
+            # MPI_Allreduce sums, whose receive buffers must not be one memory on two ranks
+            self._shared = SharedBodies(total)
+            self._shared.unlink()
         return total
 
     def exchange(self, n_steps: int, loads_changed: bool, refresh: bool = False) -> float:
@@ -366,6 +385,23 @@ class LiggghtsSession:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ExternalCodeError(f"LIGGGHTS: timestep must be > 0 (got {dt})")
         self.lib.command(f"timestep {float(dt)!r}")
+        # LIGGGHTS's integrators (fix multisphere's dtv, dtf) keep the step of the last setup:
+        # the ``timestep`` command alone leaves them, and the ``pre no`` runs never redo it, so the
+        # velocities would go on with the old step while the clock took the new one (a sphere
+        # settled 1.3 % fast after the loop shortened the step). A setup run (``run 0``) re-reads
+        # it. Its force evaluation takes in the loads already set, so a half kick of a load change
+        # still pending in vcm / angmom (see set_fluid_loads) is taken out first: the next step's
+        # first half kick now uses the new loads itself.
+        self._now = None
+        if np.any(self._pending_v) or np.any(self._pending_l):
+            full = self.lib.motion()
+            self.lib.set_motion(velocity=full["velocity"] - self._pending_v,
+                                angular_momentum=full["angular_momentum"] - self._pending_l)
+            self._pending_v[...] = 0.0
+            self._pending_l[...] = 0.0
+        self.lib.command("run 0")
+        self._elapsed = self.time
+        self._steps_at_dt = self.steps
         self.dt = float(dt)
 
     def close(self) -> None:

@@ -1,7 +1,8 @@
 """The shipped free-surface cases written as OpenFOAM cases and run for 20 steps, serial and on
-2 MPI ranks, through the whole fluid-only external path (coupler.foam.run.run_foam): case
+2 MPI ranks, through the whole fluid-only external path (``coupler.runner.run_case``: the one
+loop with the OpenFOAM participant on its own clock, one exchange per output interval): case
 writer, blockMesh (+ topoSet/subsetMesh for the fixed bed), interFoam, decomposePar /
-reconstructPar, results.h5.
+reconstructPar, results.h5 written frame by frame.
 
 The grids are coarsened with ``--set domain.cell_size`` (the CI budget); the boundary
 conditions, bed and initial water are those of the case files.
@@ -18,9 +19,10 @@ from coupler.case import load_case, loads_case
 from coupler.errors import ExternalCodeError
 from coupler.foam.case_writer import write_foam_case
 from coupler.foam.fields import read_field
-from coupler.foam.run import prepare_mesh, run_foam
+from coupler.foam.run import prepare_mesh
 from coupler.foam.runner import run_foam_program
 from coupler.results import ResultsReader
+from coupler.runner import run_case
 from tests.conftest import CASES, require_openfoam
 
 pytestmark = [pytest.mark.openfoam, pytest.mark.slow]
@@ -50,7 +52,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], tupl
     for name in SETTINGS:
         for ranks in (1, 2):
             run_dir = root / f"{name}_{ranks}"
-            out[(name, ranks)] = (run_foam(_case(name, ranks), run_dir), run_dir)
+            out[(name, ranks)] = (run_case(_case(name, ranks), run_dir), run_dir)
     return out
 
 
@@ -60,7 +62,8 @@ def test_case_runs_twenty_steps(runs: dict, name: str, ranks: int) -> None:
     summary, run_dir = runs[(name, ranks)]
     dt, dx = SETTINGS[name]
     assert summary["solver"] == "interFoam" and summary["ranks"] == ranks
-    assert summary["steps"] == STEPS
+    # OpenFOAM took the 20 fixed steps on its own clock; the loop exchanged once per output interval
+    assert summary["solver_steps"] == STEPS and summary["steps"] == 2
     assert (run_dir / "foam" / "log.interFoam").is_file()
     if ranks == 2:
         assert (run_dir / "foam" / "processor1").is_dir() and (run_dir / "foam" / "log.reconstructPar").is_file()
@@ -130,12 +133,14 @@ def test_channel_flow_body_force_on_pimplefoam(tmp_path: Path) -> None:
     """cases/channel_flow.toml (periodic, single fluid): the driving acceleration a accelerates the
     fluid from rest; the mean velocity after t is a t less the wall friction of the no-slip z faces."""
     require_openfoam()
-    a, dt = 0.001, 0.05
+    # dt = 0.02 s: the gravity limit of the native rule on 0.02 m cells is 0.5 sqrt(0.02 / 9.81) = 0.0226 s
+    # (0.05 s, the step this test took on the old loop, is refused as natively)
+    a, dt = 0.001, 0.02
     case = load_case(CASES / "channel_flow.toml", overrides=(
         "domain.cell_size=0.02", f"time.dt={dt}", f"time.end={STEPS * dt}", f"output.interval={STEPS // 2 * dt}",
         "coupling.backend=external", "output.vtk=false", f"fluid.driving_acceleration=[{a}, 0.0, 0.0]"))
-    summary = run_foam(case, tmp_path / "cf")
-    assert summary["solver"] == "pimpleFoam" and summary["steps"] == STEPS
+    summary = run_case(case, tmp_path / "cf")
+    assert summary["solver"] == "pimpleFoam" and summary["solver_steps"] == STEPS
     with ResultsReader(tmp_path / "cf" / "results.h5") as reader:
         t = reader.fluid_time
         mean_u = reader.fluid("velocity")[..., 0].mean(axis=(1, 2, 3))
@@ -188,7 +193,7 @@ def test_dam_break_front_against_martin_moyce_and_native(tmp_path: Path) -> None
         t_end=repr(float(t_end)),
         interval=repr(float(t_end / 68)),
     )
-    run_foam(loads_case(text, source="dam_break_slab.toml"), tmp_path / "db")
+    run_case(loads_case(text, source="dam_break_slab.toml"), tmp_path / "db")
     with ResultsReader(tmp_path / "db" / "results.h5") as reader:
         t = np.asarray(reader.fluid_time)
         x = np.asarray(reader.fluid_coordinates[0])
@@ -241,9 +246,128 @@ def test_inflow_discharge_follows_the_hydrograph(tmp_path: Path, free_surface: b
     require_openfoam()
     text = HYDRO.format(free_surface=str(free_surface).lower(), depth=", depth = 0.075" if free_surface else "",
                         top="atmosphere" if free_surface else "no_slip")
-    summary = run_foam(loads_case(text, source="hydro.toml"), tmp_path / "h")
-    assert summary["steps"] == 10
+    summary = run_case(loads_case(text, source="hydro.toml"), tmp_path / "h")
+    assert summary["solver_steps"] == 10
     for t, q in ((0.01, 0.002), (0.02, 0.003)):
         phi = read_field(tmp_path / "h" / "foam" / f"{t:g}" / "phi")
         inflow = -float(np.sum(phi.boundary["x_min"]["value"]))
         assert abs(inflow - q) < 1e-9 * q, (t, inflow, q)
+
+
+def _solver_pid(case_dir: Path) -> int | None:
+    """The pid of the interFoam that runs ``case_dir`` (from /proc, by its own command line)."""
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if argv and argv[0].endswith(b"interFoam") and str(case_dir).encode() in argv:
+            return int(proc.name)
+    return None
+
+
+def test_killed_interfoam_leaves_the_frames_written(tmp_path: Path) -> None:
+    """issue 16: results.h5 is written frame by frame as output times pass, so a SIGKILL of interFoam
+    mid-run ends ``coupler run`` with exit 3 and one line, and results.h5 (closed: plain h5py opens
+    it) holds a frame for each time folder OpenFOAM wrote before it died (the last one may be lost
+    between its write and its exchange)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+
+    require_openfoam()
+    run_dir = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "coupler", "run", str(CASES / "dam_break.toml"), "--out", str(run_dir),
+           "--set", "coupling.backend=external", "--set", "domain.cell_size=0.005", "--set", "time.end=1.0",
+           "--set", "output.interval=0.005", "--set", "output.vtk=false"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    case_dir = (run_dir / "foam").resolve()
+    deadline = time.monotonic() + 120.0
+    written: list[float] = []
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if case_dir.is_dir():
+                written = sorted(float(p.name) for p in case_dir.iterdir()
+                                 if p.name[0].isdigit() and (p / "U").is_file())
+                if len(written) >= 5:
+                    break
+            time.sleep(0.05)
+        assert len(written) >= 5, "OpenFOAM wrote no time folders"
+        pid = _solver_pid(case_dir)
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert proc.returncode == 3, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert "interFoam" in lines[0] and "frames up to the failure" in lines[0], lines[0]
+    with h5py.File(run_dir / "results.h5", "r") as f:  # closed cleanly: no SWMR flag, no repair needed
+        times = np.asarray(f["fluid/time"][...])
+    assert times.size >= len(written) - 1 >= 4, (times, written)
+    folders = np.array(sorted(float(p.name) for p in case_dir.iterdir() if p.name[0].isdigit()))
+    # every frame is an output time OpenFOAM wrote a folder for
+    assert np.all(np.min(np.abs(times[:, None] - folders[None, :]), axis=1) < 1e-9), (times, folders)
+
+
+def test_stopped_interfoam_between_exchanges_is_reported_within_the_timeout(tmp_path: Path) -> None:
+    """issue 16: OpenFOAM-only runs exchange once per output interval, so the wait spans many
+    solver steps; a solver log that stops growing is silence. SIGSTOP of interFoam mid-interval
+    (output interval 1 s: no exchange in sight) ends ``coupler run`` with exit 3 and one line
+    within the 3 s timeout (plus start-up and clean-up), and no interFoam is left behind."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    require_openfoam()
+    run_dir = tmp_path / "stopped"
+    cmd = [sys.executable, "-m", "coupler", "run", str(CASES / "dam_break.toml"), "--out", str(run_dir),
+           "--set", "coupling.backend=external", "--set", "domain.cell_size=0.005", "--set", "time.end=2.0",
+           "--set", "output.interval=1.0", "--set", "output.vtk=false", "--set", "coupling.timeout=3.0"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    case_dir = (run_dir / "foam").resolve()
+    log = case_dir / "log.interFoam"
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.is_file() and log.read_bytes().count(b"\nTime = ") >= 20:
+                break
+            time.sleep(0.05)
+        pid = _solver_pid(case_dir)
+        assert pid is not None, "interFoam did not start"
+        os.kill(pid, signal.SIGSTOP)
+        stopped = time.monotonic()
+        out, err = proc.communicate(timeout=60)
+        waited = time.monotonic() - stopped
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert proc.returncode == 3, err
+    assert len(lines) == 1 and "silent for 3 s" in lines[0], err
+    assert waited < 3.0 + 10.0, waited
+    assert not Path(f"/proc/{pid}").exists() or b"zombie" in Path(f"/proc/{pid}/status").read_bytes().lower()
+
+
+def test_a_live_solver_may_step_longer_than_the_timeout_between_exchanges(tmp_path: Path) -> None:
+    """The other side of the log watch: one output interval of 0.1 s takes interFoam seconds
+    of wall time (hundreds of its own steps), longer than ``coupling.timeout = 1``; its growing log
+    keeps the wait alive and the run ends normally."""
+    require_openfoam()
+    case = load_case(CASES / "dam_break.toml", overrides=(
+        "coupling.backend=external", "domain.cell_size=0.005", "time.end=0.1", "output.interval=0.1",
+        "output.vtk=false", "coupling.timeout=1.0"))
+    summary = run_case(case, tmp_path / "live")
+    assert summary["steps"] == 1 and summary["frames"] == 2
+    assert summary["solver_steps"] > 50
+    assert summary["loop_wall_s"] > 1.0  # the one wait outlasted the timeout

@@ -120,7 +120,7 @@ def _loopback(address: str) -> bool:
 
 def _started(out: Path, coupled: bool) -> bool:
     """The coupled run has written its first frame (after every rank's HELLO); OpenFOAM alone
-    (results assembled at the end) has logged its first step."""
+    (one exchange per output interval) has logged its first step."""
     if coupled:
         return (out / "results.h5").is_file()
     log = out / "foam" / "log.interFoam"
