@@ -263,3 +263,22 @@ def test_bed_pour_1000_clumps_start_where_placement_puts_them(tmp_path):
     # five steps of free fall (the bodies start apart)
     t = 5 * inp.dt
     assert np.abs(after["position"][:, 2] - (bodies.position[:, 2] - 0.5 * G * t * t)).max() < 1e-12
+
+
+def test_a_removed_body_turns_the_direct_views_off_and_rows_stay_in_tag_order(tmp_path):
+    """LIGGGHTS removes a body whose spheres are deleted by moving its last body into the slot:
+    the local order is no longer the tag order, so the worker leaves its direct views and reads
+    through the coupling interface (tag order, the removed body's row zero)."""
+    require_liggghts()
+    dem, _ = open_session(loads_case(THREE_CLUMPS), tmp_path)
+    try:
+        assert dem.call("direct_access")
+        dem.call("command", "region coupler_gone sphere 0.15 0.15 0.7 0.04")
+        dem.call("command", "delete_atoms region coupler_gone")
+        dem.call("advance", 1, steps=1)
+        assert not dem.call("direct_access")
+        position = dem.call("motion")["position"]
+    finally:
+        dem.close()
+    assert np.all(position[0] == 0.0)
+    assert np.allclose(position[1:], [[0.45, 0.15, 0.5], [0.75, 0.15, 0.5]], atol=1e-5)
