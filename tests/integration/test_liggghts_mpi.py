@@ -108,7 +108,7 @@ SMALL_POUR = [
     "grains.region.upper=[0.3, 0.3, 0.8]",
     'grains.classes=[{name = "D40", diameter = 0.04}, {name = "D50", diameter = 0.05}]',
     "contact.normal_stiffness=1e5",
-    "time.end=1.1",
+    "time.end=1.4",  # seed 8 still rocks at 1.1 s (0.027 m/s), at rest from 1.35 s
     "output.interval=0.05",
     "output.vtk=false",
 ]
@@ -134,8 +134,8 @@ def test_small_bed_pour_same_on_1_and_2_ranks(tmp_path):
     part after the first contacts (one seed's height moves by about 4 %); the mean of three has about
     2.3 % of that spread, 5 % is twice it. Both settle (largest speed below 1e-2 m/s) and the
     2-rank contact lists, gathered from both ranks, are as long as the serial ones within the same
-    spread. Measured (seeds 7, 8, 9): 0.0804 / 0.0804, 0.0821 / 0.0821, 0.0780 / 0.0779 m;
-    16 s for the six pours on the shared 2-core machine."""
+    spread. Measured (seeds 7, 8, 9, 1.4 s): 0.0780 / 0.0780, 0.0826 / 0.0826, 0.0832 / 0.0832 m,
+    largest speeds 5e-5 to 1.4e-4 m/s; about 45 s for the six pours on the shared 2-core machine."""
     require_liggghts()
     rows = {(seed, ranks): _pour(tmp_path, seed, ranks) for seed in (7, 8, 9) for ranks in (1, 2)}
     for seed in (7, 8, 9):

@@ -141,7 +141,9 @@ def small_pour(tmp_path_factory):
     # The force-balance check below assumes the thesis law: with LIGGGHTS's rolling friction
     # (cdt) on, the per-body contact force and the listed pair forces do not close (floor share
     # down to -0.05 N measured), so this fixture turns rolling friction off.
-    overrides = ["coupling.backend=external", *SMALL_POUR, "contact.rolling_friction=0.0"]
+    # 1.4 s: with LIGGGHTS's step consistent after the loop shortens it (a setup run after
+    # ``timestep``), some pours still rock at 1.1 s (seed 8: 0.027 m/s; at rest from 1.35 s)
+    overrides = ["coupling.backend=external", *SMALL_POUR, "contact.rolling_friction=0.0", "time.end=1.4"]
     case = load_case(CASES / "bed_pour.toml", overrides=overrides)
     summary = run_case(case, out)
     with ResultsReader(out / "results.h5") as r:
