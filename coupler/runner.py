@@ -215,15 +215,19 @@ def resume_case(run_dir: str | Path, overrides: tuple[str, ...] = ()) -> dict[st
     frames up to the checkpoint and gets the rest appended once; ``run.log`` is appended to.
     """
     from coupler.case import load_case
-    from coupler.simulation import CHECKPOINT_FORMAT, Simulation
+    from coupler.simulation import CHECKPOINT_FORMAT, CHECKPOINT_KEYS, Simulation
 
     out = Path(run_dir)
     if not (out / "case.toml").is_file():
         raise CouplerError(f"{out}: not a run folder (no case.toml); --resume takes the RUN_DIR of an earlier run")
     case = load_case(out / "case.toml", overrides)
     path, state = latest_checkpoint(out)
-    if state.get("format") != CHECKPOINT_FORMAT:
-        raise CouplerError(f"{path}: checkpoint format {state.get('format')} is not {CHECKPOINT_FORMAT}")
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        found = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise CouplerError(f"{path}: checkpoint format {found} is not {CHECKPOINT_FORMAT}")
+    missing = [k for k in CHECKPOINT_KEYS if k not in state]
+    if missing:
+        raise CouplerError(f"{path}: not a complete checkpoint (lacks {', '.join(missing)}); resume from another one")
     changed = [k for k in changed_keys(state["case_toml"], case.source_text)
                if not (k == RESUMABLE_KEYS[0] or k.startswith(RESUMABLE_KEYS[1]))]
     if changed:

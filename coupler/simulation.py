@@ -55,6 +55,9 @@ FloatArray = npt.NDArray[np.float64]
 FAST_GRAIN_SPEED = 0.3
 #: Version of the checkpoint layout (:meth:`Simulation.get_state`).
 CHECKPOINT_FORMAT = 1
+# what a checkpoint of this format holds (checked before a resume uses it)
+CHECKPOINT_KEYS = ("case_toml", "time", "steps", "frames", "fluid_frames", "exited", "max_speed", "pvd_grains",
+                   "pvd_fluid", "fluid", "dem", "coupling")
 #: Checkpoints kept in ``RUN_DIR/checkpoints`` (the newest ones).
 CHECKPOINTS_KEPT = 2
 

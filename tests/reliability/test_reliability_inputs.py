@@ -97,6 +97,27 @@ def _unreadable_run(work: Path) -> None:
     (work / "brokenrun" / "results.h5").write_text("not HDF5")
 
 
+def _fluid_run_and_csv(text: str) -> Callable[[Path], None]:
+    def prepare(work: Path) -> None:
+        _run_without_grains(work)
+        (work / "meas.csv").write_text(text)
+    return prepare
+
+
+def _run_with_checkpoint(state: object) -> Callable[[Path], None]:
+    def prepare(work: Path) -> None:
+        import pickle
+
+        _run_without_checkpoint(work)
+        (work / "stopped" / "checkpoints").mkdir()
+        (work / "stopped" / "checkpoints" / "checkpoint_000001.pkl").write_bytes(pickle.dumps(state))
+    return prepare
+
+
+def _symlink_loop(work: Path) -> None:
+    (work / "loop").symlink_to("loop")
+
+
 _LOCKS: list[RunLock] = []
 
 BAD_INPUTS = [
@@ -191,8 +212,9 @@ BAD_INPUTS = [
     Bad("out-locked", run(PAIR, "busy", force=True), ("busy", f"pid {os.getpid()}"), prepare=_marked_locked,
         keep=("busy/results.h5",)),
     Bad("out-through-file", run(PAIR, "notes.txt/run"), ("notes.txt/run", "Not a directory")),
-    Bad("out-name-too-long", run(PAIR, "r" * 300), ("r" * 20, "too long")),
-    Bad("out-under-proc", run(PAIR, "/proc/coupler-run"), ("/proc/coupler-run",)),
+    Bad("out-name-too-long", run(PAIR, "r" * 300), ("r" * 20, "--out cannot be used", "too long")),
+    Bad("out-under-proc", run(PAIR, "/proc/coupler-run"), ("/proc/coupler-run", "cannot create the run folder")),
+    Bad("out-symlink-loop", run(PAIR, "loop/x"), ("loop/x", "--out cannot be resolved"), prepare=_symlink_loop),
     # ------------------------------------------------------------ run-time refusals: nothing left behind
     Bad("overlap", run(PAIR, "runs/overlap", "grains.bodies[1].position=[0.16, 0.1, 0.1]"), ("overlap",),
         out="runs/overlap"),
@@ -269,6 +291,19 @@ BAD_INPUTS = [
     Bad("engine-unknown", validate(DAM, 'coupling.fluid="foo"'), ("coupling.fluid", "'native' or 'openfoam'")),
     Bad("resume-without-checkpoint", ["run", "--resume", "stopped"], ("stopped/checkpoints", "no complete checkpoint"),
         prepare=_run_without_checkpoint, keep=("stopped/case.toml",)),
+    Bad("resume-other-checkpoint-format", ["run", "--resume", "stopped"],
+        ("stopped/checkpoints/checkpoint_000001.pkl", "checkpoint format -1 is not"),
+        prepare=_run_with_checkpoint({"format": -1}), keep=("stopped/case.toml",)),
+    Bad("resume-checkpoint-not-a-dict", ["run", "--resume", "stopped"], ("checkpoint_000001.pkl", "format list"),
+        prepare=_run_with_checkpoint([1, 2]), keep=("stopped/case.toml",)),
+    Bad("resume-checkpoint-incomplete", ["run", "--resume", "stopped"],
+        ("checkpoint_000001.pkl", "lacks case_toml, time"), prepare=_run_with_checkpoint({"format": 1}),
+        keep=("stopped/case.toml",)),
+    # ------------------------------------------------------------ compare: measurement files
+    Bad("measurements-missing", ["compare", "fluidrun", "--measurements", "none.csv"],
+        ("none.csv", "No such file"), prepare=_run_without_grains),
+    Bad("measurements-not-a-number", ["compare", "fluidrun", "--measurements", "meas.csv"],
+        ("meas.csv:2", "could not convert"), prepare=_fluid_run_and_csv("t,quantity,value\nabc,front,1.0\n")),
     Bad("initial-run-missing", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run", "does not exist"), edit=(POUR, "count = 1000", 'initial = { run = "../norun" }'),
         out="runs/init"),
