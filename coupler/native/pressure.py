@@ -474,7 +474,8 @@ def solve_multigrid_cg(
         if iterations >= max_iterations:
             raise CouplerError(
                 f"pressure: multigrid-CG did not reach the relative residual {tolerance:g} in "
-                f"{max_iterations} iterations (reached {rel:.3g})"
+                f"{max_iterations} iterations (reached {rel:.3g}); raise fluid.pressure_max_iterations or "
+                "fluid.pressure_tolerance"
             )
         z = precondition(s)
         sz_new = float(pk.dot(s, z))

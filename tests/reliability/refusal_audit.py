@@ -5,7 +5,7 @@ user-reachable ones). Not collected by pytest (no ``test_`` prefix). For each ra
 ``file:line``, the function, the literal fragments of its message (string constants and the constant
 parts of f-strings, at least ``MIN_FRAGMENT`` characters after stripping) and whether some file under
 tests/ holds one of those fragments, or some string literal of a test (a needle, same length rule) lies
-inside one of them. The match is textual, so "tested" means "some test names the
+inside one of them (``MIN_NEEDLE`` characters at least). The match is textual, so "tested" means "some test names the
 message", a heuristic that can be fooled by a common phrase; "untested" is the useful list.
 
 Untested sites are then split into user-reachable ones (a case file, a ``--set`` or a CLI argument
@@ -25,6 +25,9 @@ REPO = Path(__file__).resolve().parents[2]
 PACKAGE = REPO / "coupler"
 TESTS = REPO / "tests"
 MIN_FRAGMENT = 8
+# a test's string literal counts as naming a message only from this length: shorter needles ("OpenFOAM",
+# "must be > 0") occur in many messages and would mark untested sites as tested (8: 239 tested, 12: 154, 16: 117)
+MIN_NEEDLE = 12
 BASE = "CouplerError"
 
 # "file:function" -> why a user cannot reach the raise from a case file, a --set or a CLI argument.
@@ -111,7 +114,7 @@ def audit() -> list[Site]:
     sites = [site for path in files for site in _sites(path, family)]
     test_files = [p for p in sorted(TESTS.rglob("*.py")) if p.name != Path(__file__).name]
     test_text = "\n".join(p.read_text(errors="replace") for p in test_files)
-    needles = {f for p in test_files for f in _fragments(ast.parse(p.read_text(errors="replace")))}
+    needles = {f for p in test_files for f in _fragments(ast.parse(p.read_text(errors="replace"))) if len(f) >= MIN_NEEDLE}
     for site in sites:
         # a message fragment quoted by a test, or a test's needle (a string literal) found in the message
         site.tested = any(fragment in test_text for fragment in site.fragments) or any(

@@ -35,6 +35,7 @@ class Bad:
     prepare: Callable[[Path], None] | None = None
     out: str | None = None  # the --out of the command (its contents may change)
     keep: tuple[str, ...] = field(default=())  # files that must still hold their text afterwards
+    ran: bool = False  # a failure during the run, which keeps its run folder (what was written), not a refusal
 
 
 def validate(case: str, *sets: str) -> list[str]:
@@ -195,15 +196,15 @@ BAD_INPUTS = [
     Bad("description-bell", validate(PAIR, 'description="ring \\u0007"'), ("description",)),
     Bad("description-too-long", validate(PAIR, f'description="{"x" * 2001}"'), ("description", "2000")),
     # ------------------------------------------------------------ --out that must never be written or replaced
-    Bad("out-empty", ["run", PAIR, "--out", "", "--force"], ("--out", "empty")),
-    Bad("out-cwd", ["run", PAIR, "--out", ".", "--force"], ("current directory",)),
+    Bad("out-empty", ["run", PAIR, "--out", "", "--force"], ("--out", "empty run folder name")),
+    Bad("out-cwd", ["run", PAIR, "--out", ".", "--force"], ("current directory", "a run needs a folder of its own")),
     Bad("out-parent-of-cwd", ["run", PAIR, "--out", "..", "--force"], ("parent of the current directory",)),
     Bad("out-case-folder", ["run", "proj/case.toml", "--out", "proj", "--force"], ("proj", "case file"),
         keep=("proj/thesis_chapter.txt",)),
     Bad("out-parent-of-case", ["run", "cases/sub/c.toml", "--out", "cases", "--force"], ("cases", "parent of"),
         prepare=lambda w: ((w / "cases" / "sub").mkdir(), (w / "cases" / "sub" / "c.toml").write_text(
             (w / PAIR).read_text()))),
-    Bad("out-regular-file", run(PAIR, "notes.txt", force=True), ("notes.txt", "not a folder"),
+    Bad("out-regular-file", run(PAIR, "notes.txt", force=True), ("notes.txt", "--out exists and is not a folder"),
         keep=("notes.txt",)),
     Bad("out-symlink", run(PAIR, "link", force=True), ("link", "symlink"), prepare=_symlink),
     Bad("out-user-folder-forced", run(PAIR, "proj", force=True), ("proj", MARKER),
@@ -221,9 +222,12 @@ BAD_INPUTS = [
     Bad("body-outside", run(PAIR, "runs/outside", "grains.bodies[1].position=[3.0, 0.1, 0.1]"),
         ("grains.bodies[1].position", "outside"), out="runs/outside"),
     Bad("body-in-bed", run(PAIR, "runs/wall", 'bed.type="flat"', "bed.elevation=0.09"),
-        ("grains", "wall"), out="runs/wall"),
+        ("grains", "start inside a wall"), out="runs/wall"),
     Bad("fft-with-free-surface", run(DAM, "runs/fft", 'fluid.pressure_solver="fft"'),
         ("cases/dam_break.toml: fluid.pressure_solver", "uniform density"), out="runs/fft"),
+    Bad("multigrid-not-converging", run(DAM, "mg", 'fluid.pressure_solver="multigrid"',
+                                        "fluid.pressure_max_iterations=1", "time.end=0.002", "output.interval=0.001"),
+        ("multigrid-CG did not reach", "fluid.pressure_max_iterations"), out="mg", ran=True),
     Bad("dem-dt-too-large", run(PAIR, "runs/dt", "time.dem_dt=0.001"), ("time.dem_dt", "t_c/20"), out="runs/dt"),
     # ------------------------------------------------------------ refusals of the case loader and --set
     Bad("set-no-equals", validate(PAIR, "time.end"), ("--set time.end", "KEY=VALUE")),
@@ -231,6 +235,8 @@ BAD_INPUTS = [
     Bad("set-malformed-path", validate(PAIR, "time..end=1"), ("malformed key path",)),
     Bad("set-no-list-item", validate(PAIR, "grains.classes[5].diameter=0.1"), ("grains.classes[5]", "no such list")),
     Bad("set-not-a-table", validate(PAIR, "name.x=1"), ("name", "not a table")),
+    Bad("set-not-a-table-inside", validate(PAIR, "domain.upper[0].x.y=1"), ("domain.upper[0]", "is not a table")),
+    Bad("set-no-list-item-last", validate(PAIR, "grains.classes[5]=1"), ("grains.classes[5]", "no such list item")),
     Bad("no-case-file", validate("cases/none.toml"), ("cases/none.toml", "no such case file")),
     Bad("case-is-folder", validate("dir.toml"), ("dir.toml", "cannot read"), prepare=_dir_as_case),
     Bad("case-binary", validate("binary.toml"), ("binary.toml", "cannot read"), prepare=_binary_case),
@@ -266,10 +272,10 @@ BAD_INPUTS = [
         'name = "empty"\n[domain]\nupper = [1.0, 1.0, 1.0]\ncell_size = 0.1\n[time]\nend = 1.0\n')),
     # ------------------------------------------------------------ other verbs
     Bad("new-unknown-template", ["new", "no_such_case", "fresh"], ("no_such_case", "unknown template")),
-    Bad("new-into-file", ["new", "dam_break", "notes.txt"], ("notes.txt", "not a folder"), keep=("notes.txt",)),
-    Bad("new-into-user-folder", ["new", "dam_break", "proj"], ("proj", "not empty"),
+    Bad("new-into-file", ["new", "dam_break", "notes.txt"], ("notes.txt", "exists and is not a folder"), keep=("notes.txt",)),
+    Bad("new-into-user-folder", ["new", "dam_break", "proj"], ("proj", "folder exists and is not empty"),
         keep=("proj/case.toml",)),
-    Bad("grains-no-grains", ["grains", DAM], ("grains", "no grains")),
+    Bad("grains-no-grains", ["grains", DAM], ("grains", "this case has no grains")),
     Bad("repair-no-results", ["repair", "done"], ("done/results.h5", "no results file"), prepare=_repairable),
     Bad("run-without-case-or-out", ["run"], ("give a case file and --out RUN_DIR",)),
     Bad("resume-with-a-case", ["run", PAIR, "--resume", "done"], ("--resume RUN_DIR takes no case file",),
@@ -304,6 +310,14 @@ BAD_INPUTS = [
         ("none.csv", "No such file"), prepare=_run_without_grains),
     Bad("measurements-not-a-number", ["compare", "fluidrun", "--measurements", "meas.csv"],
         ("meas.csv:2", "could not convert"), prepare=_fluid_run_and_csv("t,quantity,value\nabc,front,1.0\n")),
+    Bad("measurements-no-quantity-column", ["compare", "fluidrun", "--measurements", "meas.csv"],
+        ("meas.csv", "lacks the column(s) ['quantity']"), prepare=_fluid_run_and_csv("t,value\n0.0,1.0\n")),
+    Bad("measurement-unknown-quantity", ["compare", "fluidrun", "--measurements", "meas.csv"],
+        ("measurement quantity 'body7.q' unknown",), prepare=_fluid_run_and_csv("t,quantity,value\n0.0,body7.q,1\n")),
+    Bad("compare-tolerance-negative", ["compare", "fluidrun", "fluidrun", "--tolerance", "-1"],
+        ("--tolerance must be >= 0",), prepare=_run_without_grains),
+    Bad("compare-one-run", ["compare", "fluidrun"], ("give two or more run folders",), prepare=_run_without_grains),
+    Bad("report-no-results", ["report", "norun"], ("norun", "no results.h5")),
     Bad("initial-run-missing", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run", "does not exist"), edit=(POUR, "count = 1000", 'initial = { run = "../norun" }'),
         out="runs/init"),
@@ -313,7 +327,7 @@ BAD_INPUTS = [
         ("grains.initial.run", "holds no grain frames"), prepare=_run_without_grains, out="runs/init",
         edit=(POUR, "count = 1000", 'initial = { run = "../fluidrun" }')),
     Bad("initial-run-unreadable", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
-        ("grains.initial.run", "cannot read"), edit=(POUR, "count = 1000", 'initial = { run = "../brokenrun" }'),
+        ("grains.initial.run: cannot read",), edit=(POUR, "count = 1000", 'initial = { run = "../brokenrun" }'),
         prepare=_unreadable_run, out="runs/init"),
 ]
 
@@ -349,7 +363,7 @@ def test_bad_input_is_one_line_and_changes_nothing(bad: Bad, work: Path, capsys)
     assert "Traceback" not in result.err + result.out
     assert listing(work, skip=out) == before
     assert _keep_texts(work, bad.keep) == kept
-    if out is not None and not existed:
+    if out is not None and not existed and not bad.ran:
         assert not out.exists(), f"{bad.id}: a refused run left {out} behind"
 
 
