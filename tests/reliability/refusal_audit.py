@@ -114,7 +114,8 @@ def audit() -> list[Site]:
     sites = [site for path in files for site in _sites(path, family)]
     test_files = [p for p in sorted(TESTS.rglob("*.py")) if p.name != Path(__file__).name]
     test_text = "\n".join(p.read_text(errors="replace") for p in test_files)
-    needles = {f for p in test_files for f in _fragments(ast.parse(p.read_text(errors="replace"))) if len(f) >= MIN_NEEDLE}
+    literals = (f for p in test_files for f in _fragments(ast.parse(p.read_text(errors="replace"))))
+    needles = {f for f in literals if len(f) >= MIN_NEEDLE}
     for site in sites:
         # a message fragment quoted by a test, or a test's needle (a string literal) found in the message
         site.tested = any(fragment in test_text for fragment in site.fragments) or any(

@@ -272,7 +272,8 @@ BAD_INPUTS = [
         'name = "empty"\n[domain]\nupper = [1.0, 1.0, 1.0]\ncell_size = 0.1\n[time]\nend = 1.0\n')),
     # ------------------------------------------------------------ other verbs
     Bad("new-unknown-template", ["new", "no_such_case", "fresh"], ("no_such_case", "unknown template")),
-    Bad("new-into-file", ["new", "dam_break", "notes.txt"], ("notes.txt", "exists and is not a folder"), keep=("notes.txt",)),
+    Bad("new-into-file", ["new", "dam_break", "notes.txt"], ("notes.txt", "exists and is not a folder"),
+        keep=("notes.txt",)),
     Bad("new-into-user-folder", ["new", "dam_break", "proj"], ("proj", "folder exists and is not empty"),
         keep=("proj/case.toml",)),
     Bad("grains-no-grains", ["grains", DAM], ("grains", "this case has no grains")),
