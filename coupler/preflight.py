@@ -2,7 +2,8 @@
 
 A refusal here leaves nothing behind, so a corrected case reruns without ``--force``:
 the memory estimate, a fixed ``time.dt`` above the stable step the physics allows
-(:func:`coupler.checks.check_fixed_dt`), the external programs the chosen engines need, and the native DEM's
+(:func:`coupler.checks.check_fixed_dt`), the external programs the chosen engines need, what stock OpenFOAM
+cannot run (:func:`coupler.foam.case_writer.check_foam_case`), and the native DEM's
 initial state (overlaps beyond 1 % of the smaller radius, grains outside the domain or in
 a wall, the DEM step and the step count), which is built once more by the engine itself.
 """
@@ -86,6 +87,9 @@ def preflight(case: Any, out_dir: str | Path | None = None) -> None:
     if case.has_fluid:
         check_fixed_dt(case)  # a fixed time.dt above the physics' stable step, on every fluid engine
     if case.has_fluid and case.coupling.fluid_engine == "openfoam":
+        from coupler.foam.case_writer import check_foam_case
+
+        check_foam_case(case)  # what the case writer would refuse (pure Python: no OpenFOAM needed to refuse)
         CHECKS["openfoam"](case)
         if out_dir is not None:
             _openfoam_path(out_dir)

@@ -45,6 +45,7 @@ __all__ = [
     "TEMPLATES",
     "FoamCase",
     "bed_cells",
+    "check_foam_case",
     "seal_open_faces_below_bed",
     "box_overlap_fraction",
     "initial_water_fraction",
@@ -307,6 +308,25 @@ def _check_supported(case: Case, solver: str) -> None:
             "tilted gravity is not periodic in p_rgh; use inflow/outflow faces or the native backend")
     if fluid.surface_tension > 0 and solver != "interFoam":
         raise CaseError(f"{src}: fluid.surface_tension: needs a free surface (interFoam)")
+
+
+def check_foam_case(case: Case) -> None:
+    """The refusals of :func:`write_foam_case` that depend on the case alone, for the preflight.
+
+    Run before the run folder exists (:func:`coupler.preflight.preflight`), so that a scene stock
+    OpenFOAM cannot run leaves nothing behind: no fluid, a periodic interFoam scene with a driving
+    acceleration, surface tension without a free surface, a fixed bed above a floor that is no wall.
+
+    Raises
+    ------
+    CaseError
+        The first refusal, naming the key.
+    """
+    _check_supported(case, select_solver(case))
+    if case.bed is not None and case.boundaries.z_min.type not in ("no_slip", "free_slip"):
+        if len(bed_cells(case, BoxGrid.from_domain(case.domain))):
+            raise CaseError(f"{case.source_path}: boundaries.z_min: a fixed bed needs a wall floor, "
+                            f"not {case.boundaries.z_min.type}")
 
 
 def bed_cells(case: Case, grid: BoxGrid, samples: int = 3) -> npt.NDArray[np.int64]:
