@@ -115,6 +115,18 @@ def _run_with_checkpoint(state: object) -> Callable[[Path], None]:
     return prepare
 
 
+def _marker_folder(work: Path) -> None:
+    """A run folder with a complete checkpoint whose marker is a folder (cannot be opened for the lock)."""
+    from coupler.simulation import CHECKPOINT_FORMAT, CHECKPOINT_KEYS
+
+    text = (work / PAIR).read_text()
+    state: dict = {key: None for key in CHECKPOINT_KEYS}
+    state.update(format=CHECKPOINT_FORMAT, case_toml=text, time=0.0, frames=0)
+    _run_with_checkpoint(state)(work)
+    (work / "stopped" / MARKER).unlink()
+    (work / "stopped" / MARKER).mkdir()
+
+
 def _symlink_loop(work: Path) -> None:
     (work / "loop").symlink_to("loop")
 
@@ -236,6 +248,11 @@ BAD_INPUTS = [
                                                  'boundaries.x_max={type="periodic"}',
                                                  "fluid.driving_acceleration=[0.1, 0.0, 0.0]"),
         ("fluid.driving_acceleration", "stock interFoam has no density-weighted body force"), out="runs/drive"),
+    Bad("periodic-box-below-two-cutoffs", run(PAIR, "runs/short", 'boundaries.x_min={type="periodic"}',
+                                              'boundaries.x_max={type="periodic"}', "domain.upper=[0.05, 0.2, 0.2]",
+                                              "grains.bodies[0].position=[0.01, 0.1, 0.1]",
+                                              "grains.bodies[1].position=[0.03, 0.1, 0.1]"),
+        ("domain: periodic length 0.05 m along x", "is below twice the contact cutoff"), out="runs/short"),
     Bad("dem-dt-too-large", run(PAIR, "runs/dt", "time.dem_dt=0.001"), ("time.dem_dt", "t_c/20"), out="runs/dt"),
     # ------------------------------------------------------------ refusals of the case loader and --set
     Bad("set-no-equals", validate(PAIR, "time.end"), ("--set time.end", "KEY=VALUE")),
@@ -314,6 +331,8 @@ BAD_INPUTS = [
     Bad("resume-checkpoint-incomplete", ["run", "--resume", "stopped"],
         ("checkpoint_000001.pkl", "not a complete checkpoint (lacks case_toml, time"), prepare=_run_with_checkpoint({"format": 1}),
         keep=("stopped/case.toml",)),
+    Bad("resume-marker-is-a-folder", ["run", "--resume", "stopped"], (MARKER, "cannot open the run marker"),
+        prepare=_marker_folder, keep=("stopped/case.toml",)),
     # ------------------------------------------------------------ compare: measurement files
     Bad("measurements-missing", ["compare", "fluidrun", "--measurements", "none.csv"],
         ("none.csv", "No such file"), prepare=_run_without_grains),
