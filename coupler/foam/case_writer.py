@@ -323,10 +323,10 @@ def check_foam_case(case: Case) -> None:
         The first refusal, naming the key.
     """
     _check_supported(case, select_solver(case))
-    if case.bed is not None and case.boundaries.z_min.type not in ("no_slip", "free_slip"):
-        if len(bed_cells(case, BoxGrid.from_domain(case.domain))):
-            raise CaseError(f"{case.source_path}: boundaries.z_min: a fixed bed needs a wall floor, "
-                            f"not {case.boundaries.z_min.type}")
+    floor = case.boundaries.z_min.type
+    if case.bed is not None and floor not in ("no_slip", "free_slip") and len(
+            bed_cells(case, BoxGrid.from_domain(case.domain))):
+        raise CaseError(f"{case.source_path}: boundaries.z_min: a fixed bed needs a wall floor, not {floor}")
 
 
 def bed_cells(case: Case, grid: BoxGrid, samples: int = 3) -> npt.NDArray[np.int64]:

@@ -242,7 +242,8 @@ def main(argv: list[str]) -> int:
 
     for s in sites:
         shown = mark(s)
-        if "-v" in argv or (shown == "UNTESTED" and "-u" in argv) or (shown in ("internal", "environ") and "-i" in argv):
+        wanted = "-v" in argv or (shown == "UNTESTED" and "-u" in argv)
+        if wanted or (shown in ("internal", "environ") and "-i" in argv):
             why = _reason(s, INTERNAL) or _reason(s, ENVIRONMENT) or ""
             print(f"{shown:9s} {s.where} {s.function} {s.error} {s.fragments[:2]} {why}")
     stale = [k for k in (*INTERNAL, *ENVIRONMENT) if not any(_reason(s, {k: "x"}) for s in sites)]
