@@ -4,14 +4,15 @@ Run as ``python -m tests.reliability.refusal_audit`` (``-v`` lists every site, `
 user-reachable ones). Not collected by pytest (no ``test_`` prefix). For each raise site it prints
 ``file:line``, the function, the literal fragments of its message (string constants and the constant
 parts of f-strings, at least ``MIN_FRAGMENT`` characters after stripping) and whether some file under
-tests/ holds one of those fragments, or some string literal of a test (a needle, same length rule) lies
-inside one of them (``MIN_NEEDLE`` characters at least). The match is textual, so "tested" means "some test names the
+tests/ holds one of those fragments, or some string literal of a test (a needle) lies inside one of
+them (``MIN_NEEDLE`` characters at least, with a space). The match is textual, so "tested" means "some test names the
 message", a heuristic that can be fooled by a common phrase; "untested" is the useful list.
 
 Untested sites are then split into user-reachable ones (a case file, a ``--set`` or a CLI argument
-can trigger them: these need a reliability input) and internal ones, listed in ``INTERNAL`` with the
-reason a user cannot reach them (misuse of a Python API, a state the validation already refuses
-earlier, an engine protocol failure). A site that is in neither list is counted as user-reachable.
+can trigger them: these need a reliability input), internal ones, listed in ``INTERNAL`` with the
+reason a user cannot reach them (misuse of a Python API, a value the schema or an earlier check refuses
+first), and failures of an external code, the installation or the OS, listed in ``ENVIRONMENT`` (user
+visible, but no bad input triggers them). A site in neither list counts as user-reachable.
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ REPO = Path(__file__).resolve().parents[2]
 PACKAGE = REPO / "coupler"
 TESTS = REPO / "tests"
 MIN_FRAGMENT = 8
-# a test's string literal counts as naming a message only from this length: shorter needles ("OpenFOAM",
-# "must be > 0") occur in many messages and would mark untested sites as tested (8: 239 tested, 12: 154, 16: 117)
+# a test's string literal counts as naming a message only from this length and if it holds a space (a phrase,
+# not a bare key name): shorter needles ("OpenFOAM", "must be > 0") and key names ("boundaries.z_min") occur in
+# many messages and would mark untested sites as tested
 MIN_NEEDLE = 12
 BASE = "CouplerError"
 
@@ -39,6 +41,7 @@ SCHEMA = "the case schema refuses it first"
 INTERNAL: dict[str, str] = {
     "coupler/analysis/compare.py:compare_runs:at least one": "argparse (nargs='+') demands a run folder",
     "coupler/contact_law.py:check_dem_step": f"time.dem_dt <= 0: {SCHEMA} (PositiveFloat)",
+    "coupler/contact_law.py:__post_init__": f"contact.* stiffness, restitution, friction: {SCHEMA} (> 0, <= 1, >= 0)",
     "coupler/coupling/participant.py:check_name": "field names come from the loop, not from a case",
     "coupler/coupling/participant.py:set_substep_dt": "loop protocol (the DEM step is set before initialize)",
     "coupler/coupling/solid_map.py": "SolidMap is built by the loop from valid ids and the fluid's locations",
@@ -57,6 +60,8 @@ INTERNAL: dict[str, str] = {
     "coupler/foam/participant.py:cell_lattice": "participant API call order",
     "coupler/foam/participant.py:advance:initialize": "participant API call order",
     "coupler/foam/participant.py:advance:dt must be": "the loop's step, checked finite and > 0 by the schema",
+    "coupler/foam/participant.py:write": "participant API: the loop writes fractions and densities it computed",
+    "coupler/foam/participant.py:advance:solid_density": "participant API: the loop's own solid fields",
     "coupler/foam/participant.py:get_state": "participant API call order",
     "coupler/foam/participant.py:set_state:openfoam": "checkpoint state written by get_state (resume checks "
                                                        "the checkpoint's format and keys first)",
@@ -73,9 +78,12 @@ INTERNAL: dict[str, str] = {
     "coupler/liggghts/run.py": "Python entry point run_liggghts; the CLI runs through Simulation",
     "coupler/liggghts/session.py:exchange": "session API call order",
     "coupler/liggghts/session.py:set_timestep": "the loop's DEM step, > 0 by the schema",
+    "coupler/liggghts/writer.py:write_input:mass_properties": "a Python argument, not a case key",
     "coupler/liggghts/writer.py:write_input:exceeds": "dt is passed by the participant from the case's DEM step "
                                                       "(a too large time.dem_dt is refused by the preflight)",
     "coupler/native/dem/model.py:__init__:upper must exceed": f"domain.upper <= lower: {SCHEMA} (box-inverted)",
+    "coupler/native/dem/model.py:from_case": f"contact.normal_stiffness <= 0: {SCHEMA} (PositiveFloat)",
+    "coupler/native/participants.py:_force_density": "participant API: the loop keeps the stress it asks for",
     "coupler/native/fluid.py:__init__": "fluid API: grid and boundaries are built from one case",
     "coupler/native/fluid.py:from_case": "the runner makes a fluid only for a scene with a fluid",
     "coupler/native/grid.py": "grid API: built from a validated domain",
@@ -87,6 +95,7 @@ INTERNAL: dict[str, str] = {
     "coupler/runner.py:engine_for": "unreachable: ENGINES holds every pairing and validation refuses a scene "
                                     "with neither fluid nor grains",
     "coupler/simulation.py:make_dem": f"coupling.dem is a Literal key: {SCHEMA}",
+    "coupler/simulation.py:make_fluid": f"coupling.fluid is a Literal key: {SCHEMA}",
 }
 
 # failures of an external code, of the installation or of the operating system: user-visible (exit 2 or 3),
@@ -106,6 +115,7 @@ ENVIRONMENT: dict[str, str] = {
     "coupler/foam/participant.py:initialize": "plugin missing or OpenFOAM's cell count differs",
     "coupler/foam/participant.py:_start_solver": "solver missing from the installation",
     "coupler/foam/participant.py:_advance_own_clock": "OpenFOAM ignored the requested step",
+    "coupler/foam/participant.py:advance:OpenFOAM reached": "OpenFOAM did not apply the requested deltaT",
     "coupler/foam/participant.py:set_state:restarted": "OpenFOAM restarted at another time",
     "coupler/foam/runner.py": "OpenFOAM environment, mpirun or a program missing, or a program failed",
     "coupler/foam/setup.py": "`coupler setup` build steps (apt sources, wmake)",
@@ -215,7 +225,7 @@ def audit() -> list[Site]:
     test_files = [p for p in sorted(TESTS.rglob("*.py")) if p.name != Path(__file__).name]
     test_text = "\n".join(p.read_text(errors="replace") for p in test_files)
     literals = (f for p in test_files for f in _fragments(ast.parse(p.read_text(errors="replace"))))
-    needles = {f for f in literals if len(f) >= MIN_NEEDLE}
+    needles = {f for f in literals if len(f) >= MIN_NEEDLE and " " in f}
     for site in sites:
         if not site.fragments and site.key in COVERED_BY:
             site.tested = all(f'"{name}"' in test_text for name in COVERED_BY[site.key])

@@ -127,6 +127,22 @@ def _marker_folder(work: Path) -> None:
     (work / "stopped" / MARKER).mkdir()
 
 
+def _from_pair_run(old: str, new: str) -> Callable[[Path], None]:
+    """A real short run of the collision pair (``pairrun``, about 1.5 s with the numba cache warm) and
+    cases/bad.toml taking its grains (``grains.initial``) with ``old`` replaced by ``new`` in its classes."""
+    def prepare(work: Path) -> None:
+        from coupler.cli import main
+
+        assert main(["run", PAIR, "--out", "pairrun", "--set", "time.end=0.0002", "--set", "output.interval=0.0001",
+                     "--set", "output.vtk=false"]) == 0
+        head, rest = (work / PAIR).read_text().split("[[grains.bodies]]", 1)
+        text = head.replace('placement = "explicit"\n', 'initial = { run = "../pairrun" }\n') + rest[rest.index(
+            "[contact]"):]
+        assert old in text
+        (work / BAD).write_text(text.replace(old, new))
+    return prepare
+
+
 def _symlink_loop(work: Path) -> None:
     (work / "loop").symlink_to("loop")
 
@@ -242,7 +258,7 @@ BAD_INPUTS = [
         ("multigrid-CG did not reach", "fluid.pressure_max_iterations"), out="mg", ran=True),
     Bad("foam-bed-over-outflow-floor", run(DAM, "runs/bedfloor", 'coupling.fluid="openfoam"', 'bed.type="flat"',
                                            "bed.elevation=0.01", 'boundaries.z_min={type="outflow"}'),
-        ("boundaries.z_min", "a fixed bed needs a wall floor, not outflow"), out="runs/bedfloor"),
+        ("boundaries.z_min: a fixed bed needs a wall floor, not outflow",), out="runs/bedfloor"),
     Bad("foam-periodic-free-surface-driven", run(DAM, "runs/drive", 'coupling.fluid="openfoam"',
                                                  'boundaries.x_min={type="periodic"}',
                                                  'boundaries.x_max={type="periodic"}',
@@ -356,6 +372,14 @@ BAD_INPUTS = [
     Bad("initial-run-without-grains", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run", "holds no grain frames"), prepare=_run_without_grains, out="runs/init",
         edit=(POUR, "count = 1000", 'initial = { run = "../fluidrun" }')),
+    Bad("initial-run-other-class", run(BAD, "runs/init"), ("grains.classes: the run's class 'D50' is not a class",),
+        prepare=_from_pair_run('name = "D50"', 'name = "D40"'), out="runs/init"),
+    Bad("initial-run-class-changed", run(BAD, "runs/init"),
+        ("grains.classes: class 'D50' differs from the run's", "the grains would change shape"),
+        prepare=_from_pair_run("diameter = 0.05", "diameter = 0.04"), out="runs/init"),
+    Bad("sor-not-converging", run(DAM, "sor", 'fluid.pressure_solver="sor"', "fluid.pressure_max_iterations=1",
+                                  "time.end=0.002", "output.interval=0.001"),
+        ("pressure: SOR did not reach the relative residual", "fluid.pressure_max_iterations"), out="sor", ran=True),
     Bad("initial-run-unreadable", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run: cannot read",), edit=(POUR, "count = 1000", 'initial = { run = "../brokenrun" }'),
         prepare=_unreadable_run, out="runs/init"),
