@@ -35,6 +35,7 @@ class Bad:
     prepare: Callable[[Path], None] | None = None
     out: str | None = None  # the --out of the command (its contents may change)
     keep: tuple[str, ...] = field(default=())  # files that must still hold their text afterwards
+    ran: bool = False  # a failure during the run, which keeps its run folder (what was written), not a refusal
 
 
 def validate(case: str, *sets: str) -> list[str]:
@@ -95,6 +96,55 @@ def _run_without_grains(work: Path) -> None:
 def _unreadable_run(work: Path) -> None:
     (work / "brokenrun").mkdir()
     (work / "brokenrun" / "results.h5").write_text("not HDF5")
+
+
+def _fluid_run_and_csv(text: str) -> Callable[[Path], None]:
+    def prepare(work: Path) -> None:
+        _run_without_grains(work)
+        (work / "meas.csv").write_text(text)
+    return prepare
+
+
+def _run_with_checkpoint(state: object) -> Callable[[Path], None]:
+    def prepare(work: Path) -> None:
+        import pickle
+
+        _run_without_checkpoint(work)
+        (work / "stopped" / "checkpoints").mkdir()
+        (work / "stopped" / "checkpoints" / "checkpoint_000001.pkl").write_bytes(pickle.dumps(state))
+    return prepare
+
+
+def _marker_folder(work: Path) -> None:
+    """A run folder with a complete checkpoint whose marker is a folder (cannot be opened for the lock)."""
+    from coupler.simulation import CHECKPOINT_FORMAT, CHECKPOINT_KEYS
+
+    text = (work / PAIR).read_text()
+    state: dict = {key: None for key in CHECKPOINT_KEYS}
+    state.update(format=CHECKPOINT_FORMAT, case_toml=text, time=0.0, frames=0)
+    _run_with_checkpoint(state)(work)
+    (work / "stopped" / MARKER).unlink()
+    (work / "stopped" / MARKER).mkdir()
+
+
+def _from_pair_run(old: str, new: str) -> Callable[[Path], None]:
+    """A real short run of the collision pair (``pairrun``, about 1.5 s with the numba cache warm) and
+    cases/bad.toml taking its grains (``grains.initial``) with ``old`` replaced by ``new`` in its classes."""
+    def prepare(work: Path) -> None:
+        from coupler.cli import main
+
+        assert main(["run", PAIR, "--out", "pairrun", "--set", "time.end=0.0002", "--set", "output.interval=0.0001",
+                     "--set", "output.vtk=false"]) == 0
+        head, rest = (work / PAIR).read_text().split("[[grains.bodies]]", 1)
+        text = head.replace('placement = "explicit"\n', 'initial = { run = "../pairrun" }\n') + rest[rest.index(
+            "[contact]"):]
+        assert old in text
+        (work / BAD).write_text(text.replace(old, new))
+    return prepare
+
+
+def _symlink_loop(work: Path) -> None:
+    (work / "loop").symlink_to("loop")
 
 
 _LOCKS: list[RunLock] = []
@@ -174,34 +224,51 @@ BAD_INPUTS = [
     Bad("description-bell", validate(PAIR, 'description="ring \\u0007"'), ("description",)),
     Bad("description-too-long", validate(PAIR, f'description="{"x" * 2001}"'), ("description", "2000")),
     # ------------------------------------------------------------ --out that must never be written or replaced
-    Bad("out-empty", ["run", PAIR, "--out", "", "--force"], ("--out", "empty")),
-    Bad("out-cwd", ["run", PAIR, "--out", ".", "--force"], ("current directory",)),
+    Bad("out-empty", ["run", PAIR, "--out", "", "--force"], ("--out", "empty run folder name")),
+    Bad("out-cwd", ["run", PAIR, "--out", ".", "--force"], ("current directory", "a run needs a folder of its own")),
     Bad("out-parent-of-cwd", ["run", PAIR, "--out", "..", "--force"], ("parent of the current directory",)),
     Bad("out-case-folder", ["run", "proj/case.toml", "--out", "proj", "--force"], ("proj", "case file"),
         keep=("proj/thesis_chapter.txt",)),
     Bad("out-parent-of-case", ["run", "cases/sub/c.toml", "--out", "cases", "--force"], ("cases", "parent of"),
         prepare=lambda w: ((w / "cases" / "sub").mkdir(), (w / "cases" / "sub" / "c.toml").write_text(
             (w / PAIR).read_text()))),
-    Bad("out-regular-file", run(PAIR, "notes.txt", force=True), ("notes.txt", "not a folder"),
+    Bad("out-regular-file", run(PAIR, "notes.txt", force=True), ("notes.txt", "--out exists and is not a folder"),
         keep=("notes.txt",)),
-    Bad("out-symlink", run(PAIR, "link", force=True), ("link", "symlink"), prepare=_symlink),
+    Bad("out-symlink", run(PAIR, "link", force=True), ("link", "--out is a symlink"), prepare=_symlink),
     Bad("out-user-folder-forced", run(PAIR, "proj", force=True), ("proj", MARKER),
         keep=("proj/thesis_chapter.txt", "proj/case.toml")),
     Bad("out-run-folder-unforced", run(PAIR, "old"), ("old", "--force"), prepare=_marked, keep=("old/results.h5",)),
     Bad("out-locked", run(PAIR, "busy", force=True), ("busy", f"pid {os.getpid()}"), prepare=_marked_locked,
         keep=("busy/results.h5",)),
     Bad("out-through-file", run(PAIR, "notes.txt/run"), ("notes.txt/run", "Not a directory")),
-    Bad("out-name-too-long", run(PAIR, "r" * 300), ("r" * 20, "too long")),
-    Bad("out-under-proc", run(PAIR, "/proc/coupler-run"), ("/proc/coupler-run",)),
+    Bad("out-name-too-long", run(PAIR, "r" * 300), ("r" * 20, "--out cannot be used", "too long")),
+    Bad("out-under-proc", run(PAIR, "/proc/coupler-run"), ("/proc/coupler-run", "cannot create the run folder")),
+    Bad("out-symlink-loop", run(PAIR, "loop/x"), ("loop/x", "--out cannot be resolved"), prepare=_symlink_loop),
     # ------------------------------------------------------------ run-time refusals: nothing left behind
     Bad("overlap", run(PAIR, "runs/overlap", "grains.bodies[1].position=[0.16, 0.1, 0.1]"), ("overlap",),
         out="runs/overlap"),
     Bad("body-outside", run(PAIR, "runs/outside", "grains.bodies[1].position=[3.0, 0.1, 0.1]"),
         ("grains.bodies[1].position", "outside"), out="runs/outside"),
     Bad("body-in-bed", run(PAIR, "runs/wall", 'bed.type="flat"', "bed.elevation=0.09"),
-        ("grains", "wall"), out="runs/wall"),
+        ("grains", "start inside a wall"), out="runs/wall"),
     Bad("fft-with-free-surface", run(DAM, "runs/fft", 'fluid.pressure_solver="fft"'),
         ("cases/dam_break.toml: fluid.pressure_solver", "uniform density"), out="runs/fft"),
+    Bad("multigrid-not-converging", run(DAM, "mg", 'fluid.pressure_solver="multigrid"',
+                                        "fluid.pressure_max_iterations=1", "time.end=0.002", "output.interval=0.001"),
+        ("multigrid-CG did not reach", "fluid.pressure_max_iterations"), out="mg", ran=True),
+    Bad("foam-bed-over-outflow-floor", run(DAM, "runs/bedfloor", 'coupling.fluid="openfoam"', 'bed.type="flat"',
+                                           "bed.elevation=0.01", 'boundaries.z_min={type="outflow"}'),
+        ("boundaries.z_min: a fixed bed needs a wall floor, not outflow",), out="runs/bedfloor"),
+    Bad("foam-periodic-free-surface-driven", run(DAM, "runs/drive", 'coupling.fluid="openfoam"',
+                                                 'boundaries.x_min={type="periodic"}',
+                                                 'boundaries.x_max={type="periodic"}',
+                                                 "fluid.driving_acceleration=[0.1, 0.0, 0.0]"),
+        ("fluid.driving_acceleration", "stock interFoam has no density-weighted body force"), out="runs/drive"),
+    Bad("periodic-box-below-two-cutoffs", run(PAIR, "runs/short", 'boundaries.x_min={type="periodic"}',
+                                              'boundaries.x_max={type="periodic"}', "domain.upper=[0.05, 0.2, 0.2]",
+                                              "grains.bodies[0].position=[0.01, 0.1, 0.1]",
+                                              "grains.bodies[1].position=[0.03, 0.1, 0.1]"),
+        ("domain: periodic length 0.05 m along x", "is below twice the contact cutoff"), out="runs/short"),
     Bad("dem-dt-too-large", run(PAIR, "runs/dt", "time.dem_dt=0.001"), ("time.dem_dt", "t_c/20"), out="runs/dt"),
     # ------------------------------------------------------------ refusals of the case loader and --set
     Bad("set-no-equals", validate(PAIR, "time.end"), ("--set time.end", "KEY=VALUE")),
@@ -209,6 +276,8 @@ BAD_INPUTS = [
     Bad("set-malformed-path", validate(PAIR, "time..end=1"), ("malformed key path",)),
     Bad("set-no-list-item", validate(PAIR, "grains.classes[5].diameter=0.1"), ("grains.classes[5]", "no such list")),
     Bad("set-not-a-table", validate(PAIR, "name.x=1"), ("name", "not a table")),
+    Bad("set-not-a-table-inside", validate(PAIR, "domain.upper[0].x.y=1"), ("domain.upper[0]", "is not a table")),
+    Bad("set-no-list-item-last", validate(PAIR, "grains.classes[5]=1"), ("grains.classes[5]", "no such list item")),
     Bad("no-case-file", validate("cases/none.toml"), ("cases/none.toml", "no such case file")),
     Bad("case-is-folder", validate("dir.toml"), ("dir.toml", "cannot read"), prepare=_dir_as_case),
     Bad("case-binary", validate("binary.toml"), ("binary.toml", "cannot read"), prepare=_binary_case),
@@ -244,10 +313,11 @@ BAD_INPUTS = [
         'name = "empty"\n[domain]\nupper = [1.0, 1.0, 1.0]\ncell_size = 0.1\n[time]\nend = 1.0\n')),
     # ------------------------------------------------------------ other verbs
     Bad("new-unknown-template", ["new", "no_such_case", "fresh"], ("no_such_case", "unknown template")),
-    Bad("new-into-file", ["new", "dam_break", "notes.txt"], ("notes.txt", "not a folder"), keep=("notes.txt",)),
-    Bad("new-into-user-folder", ["new", "dam_break", "proj"], ("proj", "not empty"),
+    Bad("new-into-file", ["new", "dam_break", "notes.txt"], ("notes.txt", "exists and is not a folder"),
+        keep=("notes.txt",)),
+    Bad("new-into-user-folder", ["new", "dam_break", "proj"], ("proj", "folder exists and is not empty"),
         keep=("proj/case.toml",)),
-    Bad("grains-no-grains", ["grains", DAM], ("grains", "no grains")),
+    Bad("grains-no-grains", ["grains", DAM], ("grains", "this case has no grains")),
     Bad("repair-no-results", ["repair", "done"], ("done/results.h5", "no results file"), prepare=_repairable),
     Bad("run-without-case-or-out", ["run"], ("give a case file and --out RUN_DIR",)),
     Bad("resume-with-a-case", ["run", PAIR, "--resume", "done"], ("--resume RUN_DIR takes no case file",),
@@ -269,6 +339,31 @@ BAD_INPUTS = [
     Bad("engine-unknown", validate(DAM, 'coupling.fluid="foo"'), ("coupling.fluid", "'native' or 'openfoam'")),
     Bad("resume-without-checkpoint", ["run", "--resume", "stopped"], ("stopped/checkpoints", "no complete checkpoint"),
         prepare=_run_without_checkpoint, keep=("stopped/case.toml",)),
+    Bad("resume-other-checkpoint-format", ["run", "--resume", "stopped"],
+        ("stopped/checkpoints/checkpoint_000001.pkl", "checkpoint format -1 is not"),
+        prepare=_run_with_checkpoint({"format": -1}), keep=("stopped/case.toml",)),
+    Bad("resume-checkpoint-not-a-dict", ["run", "--resume", "stopped"], ("checkpoint_000001.pkl", "format list"),
+        prepare=_run_with_checkpoint([1, 2]), keep=("stopped/case.toml",)),
+    Bad("resume-checkpoint-incomplete", ["run", "--resume", "stopped"],
+        ("checkpoint_000001.pkl", "not a complete checkpoint (lacks case_toml, time"),
+        prepare=_run_with_checkpoint({"format": 1}),
+        keep=("stopped/case.toml",)),
+    Bad("resume-marker-is-a-folder", ["run", "--resume", "stopped"], (MARKER, "cannot open the run marker"),
+        prepare=_marker_folder, keep=("stopped/case.toml",)),
+    # ------------------------------------------------------------ compare: measurement files
+    Bad("measurements-missing", ["compare", "fluidrun", "--measurements", "none.csv"],
+        ("none.csv", "No such file"), prepare=_run_without_grains),
+    Bad("measurements-not-a-number", ["compare", "fluidrun", "--measurements", "meas.csv"],
+        ("meas.csv:2", "could not convert"), prepare=_fluid_run_and_csv("t,quantity,value\nabc,front,1.0\n")),
+    Bad("measurements-no-quantity-column", ["compare", "fluidrun", "--measurements", "meas.csv"],
+        ("meas.csv", "measurement CSV lacks the column(s) ['quantity']"),
+        prepare=_fluid_run_and_csv("t,value\n0.0,1.0\n")),
+    Bad("measurement-unknown-quantity", ["compare", "fluidrun", "--measurements", "meas.csv"],
+        ("measurement quantity 'body7.q' unknown",), prepare=_fluid_run_and_csv("t,quantity,value\n0.0,body7.q,1\n")),
+    Bad("compare-tolerance-negative", ["compare", "fluidrun", "fluidrun", "--tolerance", "-1"],
+        ("--tolerance must be >= 0",), prepare=_run_without_grains),
+    Bad("compare-one-run", ["compare", "fluidrun"], ("give two or more run folders",), prepare=_run_without_grains),
+    Bad("report-no-results", ["report", "norun"], ("norun", "no results.h5")),
     Bad("initial-run-missing", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run", "does not exist"), edit=(POUR, "count = 1000", 'initial = { run = "../norun" }'),
         out="runs/init"),
@@ -277,8 +372,16 @@ BAD_INPUTS = [
     Bad("initial-run-without-grains", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
         ("grains.initial.run", "holds no grain frames"), prepare=_run_without_grains, out="runs/init",
         edit=(POUR, "count = 1000", 'initial = { run = "../fluidrun" }')),
+    Bad("initial-run-other-class", run(BAD, "runs/init"), ("grains.classes: the run's class 'D50' is not a class",),
+        prepare=_from_pair_run('name = "D50"', 'name = "D40"'), out="runs/init"),
+    Bad("initial-run-class-changed", run(BAD, "runs/init"),
+        ("grains.classes: class 'D50' differs from the run's", "the grains would change shape"),
+        prepare=_from_pair_run("diameter = 0.05", "diameter = 0.04"), out="runs/init"),
+    Bad("sor-not-converging", run(DAM, "sor", 'fluid.pressure_solver="sor"', "fluid.pressure_max_iterations=1",
+                                  "time.end=0.002", "output.interval=0.001"),
+        ("pressure: SOR did not reach the relative residual", "fluid.pressure_max_iterations"), out="sor", ran=True),
     Bad("initial-run-unreadable", run(BAD, "runs/init", "time.end=0.001", "output.interval=0.001"),
-        ("grains.initial.run", "cannot read"), edit=(POUR, "count = 1000", 'initial = { run = "../brokenrun" }'),
+        ("grains.initial.run: cannot read",), edit=(POUR, "count = 1000", 'initial = { run = "../brokenrun" }'),
         prepare=_unreadable_run, out="runs/init"),
 ]
 
@@ -314,7 +417,7 @@ def test_bad_input_is_one_line_and_changes_nothing(bad: Bad, work: Path, capsys)
     assert "Traceback" not in result.err + result.out
     assert listing(work, skip=out) == before
     assert _keep_texts(work, bad.keep) == kept
-    if out is not None and not existed:
+    if out is not None and not existed and not bad.ran:
         assert not out.exists(), f"{bad.id}: a refused run left {out} behind"
 
 
