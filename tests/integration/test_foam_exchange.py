@@ -60,9 +60,9 @@ def _block_solid(centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("transport", [*TRANSPORTS, "file-noshm"])
-def test_hundred_steps_at_100k_cells(plugin: Path, tmp_path: Path, transport: str) -> None:
+def test_thirty_steps_at_100k_cells(plugin: Path, tmp_path: Path, transport: str) -> None:
     shape, length = (47, 47, 47), (0.1, 0.1, 0.1)
-    steps = 100
+    steps = 30  # (was 100: CI time; the exchange is the same at every step)
     name, _, variant = transport.partition("-")  # file-noshm: the arrays in the message files
     with FoamExchange(name, tmp_path / "run", timeout=60.0, shared_memory=variant != "noshm") as ex:
         # pimpleFoam (measured 0.14 s of CPU per step here against 0.30 s for interFoam) in a

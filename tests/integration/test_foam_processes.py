@@ -28,7 +28,7 @@ from pathlib import Path
 
 import h5py
 import pytest
-from conftest import REPO, require, require_openfoam
+from conftest import REPO, require, require_liggghts, require_openfoam
 
 pytestmark = pytest.mark.openfoam
 
@@ -191,8 +191,6 @@ def test_a_stopped_engine_is_reported_within_the_timeout(tmp_path: Path, stopped
     ``coupling.timeout`` (plus the time to notice) with exit 3 and one line, not a hang."""
     require_openfoam()
     if stopped == "liggghts-worker":
-        from conftest import require_liggghts
-
         require_liggghts()
     timeout = 8.0
     (tmp_path / "case.toml").write_text(FLUID + GRAINS)
