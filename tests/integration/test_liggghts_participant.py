@@ -381,7 +381,14 @@ def _driver(tmp_path: Path, wait: bool) -> subprocess.Popen:
     args = [sys.executable, str(script), str(tmp_path / "scene.toml"), str(tmp_path / "dem")]
     args += ["wait"] if wait else []
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    # SIGINT at its default in the driver: a run started in the background of a non-interactive
+    # shell (nohup ... &) inherits SIGINT ignored, and the SIGINT case would test nothing
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+                            preexec_fn=_default_sigint)
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def test_a_driver_script_without_main_guard_works(tmp_path):
