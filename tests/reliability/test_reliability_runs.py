@@ -260,7 +260,11 @@ def _mount_namespace() -> list[str]:
                                    capture_output=True, timeout=30, check=False)
             if probe.returncode == 0:
                 return [unshare, *flags]
-    pytest.skip("no private mount namespace here (test_full_disk_is_one_line_and_keeps_the_frames covers ENOSPC)")
+    # a developer machine without one skips; under CI=true (root) it is a failure
+    what = "a private mount namespace (unshare --mount, as root or in a user namespace)"
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(f"{what} is required in CI (CI=true) but missing")
+    pytest.skip(f"{what} not available")
 
 
 def _outside(work: Path, made: tuple[str, ...]) -> dict[str, tuple[int, int, int]]:
