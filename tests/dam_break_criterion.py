@@ -11,6 +11,7 @@ Martin, J. C. & Moyce, W. J. (1952), Phil. Trans. R. Soc. A 244, 312-324, Fig. 3
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import numpy.typing as npt
@@ -106,6 +107,7 @@ def front_position(alpha_bottom: FloatArray, faces_x: FloatArray) -> float:
     return float(faces_x[wet[-1] + 1] - faces_x[0]) if wet.size else 0.0
 
 
+@cache  # the 40-cell run serves the native and the interFoam dam-break tests of one session
 def native_front(cells_across: int, cfl: float, t_end: float = 3.4, a: float = 0.05715) -> dict:
     """The native 2-D slab dam break: column a x 2a in a tank 4.25 a x 2.25 a, no-slip walls, open top,
     ``cells_across`` cells across a, run to ``T = t_end``. Returns T, Z, the relative change of the

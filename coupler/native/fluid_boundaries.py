@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from coupler.errors import CaseError
-from coupler.native.fluid_kernels import G
+from coupler.native.fluid_kernels import G, gather_ghosted
 from coupler.native.grid import Grid
 
 __all__ = [
@@ -256,8 +256,8 @@ def _axis_map(n_cells: int, normal: bool, lo: str, hi: str, negate_atmosphere: b
 
 
 def _ghost_map(grid: Grid, boundaries: FluidBoundaries, location: str):
-    """Cached gather indices and sign product for ``location`` in
-    {"u", "v", "w", "scalar", "pressure"}."""
+    """Cached gather indices and signs per axis for ``location`` in
+    {"u", "v", "w", "scalar", "pressure"}: ``(index0, index1, index2, sign0, sign1, sign2)``."""
     cache = boundaries.__dict__.setdefault("_ghost_maps", {})
     key = (grid.shape, location)
     if key not in cache:
@@ -270,19 +270,21 @@ def _ghost_map(grid: Grid, boundaries: FluidBoundaries, location: str):
                 maps.append(_axis_map(grid.shape[axis], normal, lo, hi, None))
             else:
                 maps.append(_axis_map(grid.shape[axis], False, lo, hi, location == "pressure"))
-        index = np.ix_(maps[0][0], maps[1][0], maps[2][0])
-        sign = maps[0][1][:, None, None] * maps[1][1][None, :, None] * maps[2][1][None, None, :]
-        cache[key] = (index, sign if np.any(sign < 0.0) else None)
+        cache[key] = tuple(np.ascontiguousarray(m[0], dtype=np.int64) for m in maps) + \
+            tuple(np.ascontiguousarray(m[1], dtype=np.float64) for m in maps)
     return cache[key]
+
+
+def _gather(arr: FloatArray, maps) -> FloatArray:
+    """The padded copy of ``arr`` through the cached ghost map (one numba pass)."""
+    index0, index1, index2 = maps[:3]
+    out = np.empty((index0.size, index1.size, index2.size), dtype=np.result_type(arr.dtype, np.float64))
+    return gather_ghosted(np.ascontiguousarray(arr), *maps, out)
 
 
 def pad_faces(arr: FloatArray, normal_axis: int, grid: Grid, boundaries: FluidBoundaries) -> FloatArray:
     """Face velocity with two ghost layers per side (see the module table)."""
-    index, sign = _ghost_map(grid, boundaries, "uvw"[normal_axis])
-    padded = arr[index]
-    if sign is not None:
-        padded *= sign
-    return padded
+    return _gather(arr, _ghost_map(grid, boundaries, "uvw"[normal_axis]))
 
 
 def pad_cells(
@@ -301,10 +303,7 @@ def pad_cells(
     inflow_values : dict or None
         Ghost values beyond inflow faces, keyed by ``(axis, upper)``: the inlet water fraction.
     """
-    index, sign = _ghost_map(grid, boundaries, "pressure" if dirichlet_negate else "scalar")
-    padded = arr[index]
-    if sign is not None:
-        padded *= sign
+    padded = _gather(arr, _ghost_map(grid, boundaries, "pressure" if dirichlet_negate else "scalar"))
     if inflow_values:
         for (axis, upper), values in inflow_values.items():
             n = grid.shape[axis]

@@ -64,6 +64,25 @@ def _upwinded(q_m2, q_m1, q_p1, q_p2, velocity, limiter):
 
 
 @njit(cache=True, parallel=True)
+def gather_ghosted(field, index0, index1, index2, sign0, sign1, sign2, out):  # pragma: no cover - numba
+    """``out[a, b, c] = field[index0[a], index1[b], index2[c]] * sign0[a] * sign1[b] * sign2[c]``.
+
+    The ghost-layer gather of :func:`coupler.native.fluid_boundaries.pad_cells` / ``pad_faces`` (wrap on
+    periodic axes, mirror with a sign elsewhere) in one pass; bit for bit the open-mesh fancy index times
+    the sign product (the signs are +-1, so the order of the products does not round).
+    """
+    n0, n1, n2 = index0.size, index1.size, index2.size
+    for a in prange(n0):
+        ia = index0[a]
+        for b in range(n1):
+            ib = index1[b]
+            sab = sign0[a] * sign1[b]
+            for c in range(n2):
+                out[a, b, c] = field[ia, ib, index2[c]] * sab * sign2[c]
+    return out
+
+
+@njit(cache=True, parallel=True)
 def momentum_tendency_x(
     up, vp, wp, mxp, myp, mzp, pp, rhop, rho_adv_p, mup, nutp, dx, dy, dz, body_x, limiter, mass_form, out
 ):

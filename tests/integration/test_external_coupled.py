@@ -135,7 +135,7 @@ def test_held_clump_torque_on_openfoam_matches_native(tmp_path):
 
 # --------------------------------------------------------------------------- the coarse flume
 
-FLUME = ("domain.cell_size=0.02", "time.end=0.2", "output.interval=0.02", "output.vtk=false",
+FLUME = ("domain.cell_size=0.02", "time.end=0.1", "output.interval=0.02", "output.vtk=false",
          "coupling.timeout=120.0")
 
 

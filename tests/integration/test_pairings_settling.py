@@ -1,5 +1,7 @@
 """The shipped settling sphere on all four engine pairings: native/native, openfoam/liggghts,
-openfoam/native and native/liggghts, through ``coupler run``'s one loop.
+openfoam/native and native/liggghts, through ``coupler run``'s one loop. The two product paths run to
+their terminal speed; the two swapped-DEM pairings run the first 0.08 s and must reproduce, frame by
+frame, the full run on the same fluid (CI time: one OpenFOAM run of 0.38 s instead of two).
 
 Scene: ``cases/settling_sphere.toml`` at D/dx = 8 and Re about 10 (a 10 mm sphere of 2650 kg/m3
 in a liquid of 1000 kg/m3 and 0.23 Pa s, released from rest in a closed 4 D x 4 D x 10 D box:
@@ -66,12 +68,19 @@ def window_speed(t: np.ndarray, z: np.ndarray, upper: float, lower: float) -> fl
     return (upper - lower) / (t_low - t_up)
 
 
-def _settle(pairing: str, tmp_path) -> float:
-    case = load_case(CASES / "settling_sphere.toml", (*SETTINGS, *PAIRINGS[pairing]))
-    run_case(case, tmp_path / pairing.replace("/", "-"))
-    with ResultsReader(tmp_path / pairing.replace("/", "-") / "results.h5") as r:
-        t, z = r.time, r.bodies("position")[:, 0, 2]
-        lateral = float(np.abs(r.bodies("position")[:, 0, :2] - np.array(BOX[:2]) / 2).max())
+def _run(pairing: str, tmp_path, *extra: str):
+    """Times (s) and centre positions (m) of the sphere on one pairing, every output frame."""
+    out = tmp_path / pairing.replace("/", "-")
+    case = load_case(CASES / "settling_sphere.toml", (*SETTINGS, *PAIRINGS[pairing], *extra))
+    run_case(case, out)
+    with ResultsReader(out / "results.h5") as r:
+        return np.asarray(r.time), np.asarray(r.bodies("position"))[:, 0, :]
+
+
+def _settle(pairing: str, tmp_path) -> tuple[float, np.ndarray, np.ndarray]:
+    t, position = _run(pairing, tmp_path)
+    z = position[:, 2]
+    lateral = float(np.abs(position[:, :2] - np.array(BOX[:2]) / 2).max())
     speed = window_speed(t, z, 5.5 * D, 3.5 * D)
     first, second = window_speed(t, z, 5.5 * D, 4.5 * D), window_speed(t, z, 4.5 * D, 3.5 * D)
     expected = reference()
@@ -88,28 +97,47 @@ def _settle(pairing: str, tmp_path) -> float:
     # reset, +27 %).
     assert abs(speed / expected - 1.0) <= 0.12, speed / expected
     assert lateral < 0.1 * D
-    return speed
+    return speed, t, z
+
+
+#: The swapped-DEM pairings run this long (s): 17 frames, the sphere falls 7.2 mm (native fluid) and
+#: 6.5 mm (OpenFOAM) from rest, most of the way to its terminal speed, where a DEM that integrated the
+#: fluid loads differently (the stale LIGGGHTS step: 1.3 % in speed) already shows. Measured: both
+#: swapped pairings reproduce the full run's frames exactly (largest gap 0 m).
+SWAP_END = 0.08
 
 
 @pytest.mark.slow
 def test_settling_sphere_on_the_four_pairings(tmp_path):
+    """native/native and openfoam/liggghts (the two product paths) to their terminal speed; the two
+    swapped-DEM pairings for the first SWAP_END s, frame by frame against the full run on the same fluid."""
     require_openfoam()
     require_liggghts()
-    speeds = {pairing: _settle(pairing, tmp_path) for pairing in PAIRINGS}
+    speeds, runs = {}, {}
+    for pairing in ("native/native", "openfoam/liggghts"):
+        speeds[pairing], *runs[pairing.split("/")[0]] = _settle(pairing, tmp_path)
     expected = reference()
     print("\npairing              speed (m/s)   / reference   / native")
     for pairing, speed in speeds.items():
         print(f"{pairing:20s} {speed:10.4f} {speed / expected:12.4f} {speed / speeds['native/native']:10.4f}")
-    values = np.array(list(speeds.values()))
-    # Same fluid, the two DEMs: one contact-free sphere under held loads integrates alike to round-off
-    # on both (test_dem_engines_agree.py), so their trajectories differ only by round-off the fluid
-    # carries; measured equal to the fourth digit on both fluids. 0.2 % is a sixth of the gap the
-    # stale LIGGGHTS step made (1.3 %).
-    for fluid in ("native", "openfoam"):
-        assert abs(speeds[f"{fluid}/liggghts"] / speeds[f"{fluid}/native"] - 1.0) <= 2e-3, fluid
     # Issue 11 asks for 3 %: not met. Measured: native/native 0.1732, native/liggghts 0.1732,
     # openfoam/liggghts 0.1674, openfoam/native 0.1674 m/s, largest / smallest = 1.035 (the fluids).
     # Each window speed carries the ripple of the sphere crossing cells (its two halves differ by up to
     # 2 %), so two of them may differ by about 3 % without any difference of the engines; 5 % is what
     # is defended.
-    assert values.max() / values.min() - 1.0 <= 0.05
+    assert speeds["native/native"] / speeds["openfoam/liggghts"] - 1.0 <= 0.05
+    assert speeds["openfoam/liggghts"] / speeds["native/native"] - 1.0 <= 0.05
+    # Same fluid, the other DEM: one contact-free sphere under held loads integrates alike to round-off
+    # on both (test_dem_engines_agree.py), so the two trajectories differ only by round-off the fluid
+    # carries. The bound, 0.2 % of the distance fallen, is a sixth of what the stale LIGGGHTS step did
+    # to the speed (1.3 %); measured over the whole fall the swapped pairings agreed to the fourth digit.
+    for fluid, dem in (("native", "liggghts"), ("openfoam", "native")):
+        t_full, z_full = runs[fluid]
+        t, position = _run(f"{fluid}/{dem}", tmp_path, f"time.end={SWAP_END}")
+        n = len(t)
+        assert n >= 15 and np.allclose(t, t_full[:n], rtol=0.0, atol=1e-9), (fluid, dem)
+        fallen = z_full[0] - z_full[n - 1]
+        gap = float(np.abs(position[:, 2] - z_full[:n]).max())
+        print(f"{fluid}/{dem}: {n} frames to {t[-1]:.3f} s, fallen {fallen * 1e3:.2f} mm, largest gap to "
+              f"{fluid}/{'liggghts' if dem == 'native' else 'native'} {gap:.2e} m")
+        assert fallen > 0.5 * D and gap <= 2e-3 * fallen, (fluid, dem, gap, fallen)

@@ -82,22 +82,26 @@ def test_inflow_face_follows_the_hydrograph() -> None:
 @pytest.mark.slow
 def test_shipped_open_channel_runs_at_its_design_froude_number(tmp_path) -> None:
     """cases/open_channel.toml (inflow 1.4 m/s, 0.1 m deep: Fr = U / sqrt(g d) = 1.414; rough bed of
-    30 mm spheres, LES) run natively for its 2 s (2.8 flow-throughs). Over the mid reach
-    x in [0.4, 0.7] m, averaged over t in [1.5, 2] s, the Froude number ``q / sqrt(g d^3)`` of the
+    30 mm spheres, LES) run natively for 1.2 s (1.7 flow-throughs). Over the mid reach
+    x in [0.4, 0.7] m, averaged over t in [0.8, 1.2] s, the Froude number ``q / sqrt(g d^3)`` of the
     water discharge per width ``q`` and the water depth ``d`` (water volume per bed area, pores of
     the bed included) is the design's within 5 %, and the flow is supercritical in every
-    cross-section."""
+    cross-section. The shipped 2 s run measured the mid-reach Froude number at 0.994, 1.001, 0.996,
+    0.992 and 0.989 of the design over t in [0.5, 1], [0.8, 1.2], [1, 1.5], [1.2, 1.6] and [1.5, 2] s:
+    steady from half a flow-through on, so the shorter run sees the same flow."""
     from coupler.case import load_case
     from coupler.results import ResultsReader
     from coupler.runner import run_case
     from tests.conftest import CASES
 
-    case = load_case(CASES / "open_channel.toml", overrides=("output.vtk=false",))
-    run_case(case, tmp_path / "oc")
+    case = load_case(CASES / "open_channel.toml", overrides=("output.vtk=false", "time.end=1.2"))
+    summary = run_case(case, tmp_path / "oc")
+    # the default C_s = 0.1 is stable over the whole run (the bound of the C_s = 0.2 test below)
+    assert summary["max_speed"] <= 3.0 * SPEED, summary["max_speed"]
     with ResultsReader(tmp_path / "oc" / "results.h5") as reader:
         t = np.asarray(reader.fluid_time)
         x, _, z = (np.asarray(c) for c in reader.fluid_coordinates)
-        late = t >= 1.5 - 1e-9
+        late = t >= 0.8 - 1e-9
         water = np.asarray(reader.fluid("alpha_water"))[late] * (1.0 - np.asarray(reader.fluid("solid_fraction"))[late])
         u = np.asarray(reader.fluid("velocity"))[late][..., 0]
     dz = float(z[1] - z[0])
@@ -113,10 +117,11 @@ def test_shipped_open_channel_runs_at_its_design_froude_number(tmp_path) -> None
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("constant", [0.1, 0.2])
+@pytest.mark.parametrize("constant", [0.2])
 def test_shipped_open_channel_is_stable_over_the_validated_smagorinsky_range(tmp_path, constant: float) -> None:
-    """cases/open_channel.toml for 0.25 s (0.35 flow-throughs, ~70 steps) at the default C_s = 0.1 and at
-    C_s = 0.2: no blow-up, and the fastest face stays below 3 U = 4.2 m/s (a stability bound, not a
+    """cases/open_channel.toml for 0.25 s (0.35 flow-throughs, ~70 steps) at C_s = 0.2, the top of the
+    validated range (the default C_s = 0.1 is held to the same bound over the whole 1.2 s run of the Froude
+    test above): no blow-up, and the fastest face stays below 3 U = 4.2 m/s (a stability bound, not a
     tolerance: the 2 s run at C_s = 0.1 peaks at 2.7 m/s, the blow-ups reached 64-95 m/s; before the
     sub-grid stress was made kinematic per face, C_s = 0.14 and 0.2 blew up at steps 2 and 1 with
     |u| = 64 and 95 m/s at the water surface)."""
