@@ -121,29 +121,43 @@ def test_resume_refuses_a_changed_physical_key_and_allows_a_later_end(tmp_path):
         np.testing.assert_allclose(f["time"][...], np.arange(7) * 0.05, rtol=0, atol=1e-9)
 
 
+@pytest.fixture(scope="module")
+def uninterrupted_external(tmp_path_factory) -> dict[str, np.ndarray]:
+    """The settling sphere's external run of the resume tests, uninterrupted, LIGGGHTS on one rank."""
+    from tests.conftest import require_liggghts, require_openfoam
+
+    require_openfoam()
+    require_liggghts()
+    whole = tmp_path_factory.mktemp("external") / "whole"
+    done = _coupler("run", str(REPO / "cases" / "settling_sphere.toml"), "--out", str(whole), *EXTERNAL_SETS)
+    assert done.returncode == 0, done.stderr
+    return _read(whole / "results.h5")
+
+
+EXTERNAL_SETS = ("--set", 'coupling.backend="external"', "--set", "time.end=0.06", "--set", "output.interval=0.005",
+                 "--set", "output.checkpoint_interval=0.01", "--set", "output.vtk=false")
+
+
 @pytest.mark.slow
-def test_killed_external_coupled_run_resumes_where_it_stopped(tmp_path):
-    """kill -9 an openfoam + liggghts run of the settling sphere and resume it.
+@pytest.mark.parametrize("dem_ranks", [1, 2])
+def test_killed_external_coupled_run_resumes_where_it_stopped(tmp_path, uninterrupted_external, dem_ranks):
+    """kill -9 an openfoam + liggghts run of the settling sphere and resume it, LIGGGHTS on one MPI rank
+    and on two (then the killed and resumed run is also the 2-rank path against the 1-rank one).
 
     What a resumed external run cannot carry over: LIGGGHTS's contact histories (not in play here:
     the sphere touches nothing) and LIGGGHTS's integrator state: restarted with the saved pose and
     velocities, its first half-kick uses the loads of the checkpoint, so the first DEM step after the
     resume differs by the change of the fluid force over that step. OpenFOAM restarts from the time
     folder its checkpoint carries (bit for bit, tests/integration/test_foam_participant.py).
-    Measured: 1.9e-7 m after the remaining 0.05 s. Bound: 1e-3 of a cell (2.5e-6 m), far below what
-    the coupling resolves (the solid fraction is sampled at a quarter cell).
+    Measured: 0 m on one rank, 3.0e-9 m on two, after the remaining 0.05 s (1.9e-7 m before LIGGGHTS
+    took the shortened step at once). Bound: 1e-3 of a cell (2.5e-6 m), far below what
+    the coupling resolves (the solid fraction is sampled at a quarter cell). On two ranks the
+    uninterrupted path is the same as on one (tests/integration/test_liggghts_mpi.py: 1 and 2 ranks
+    identical for one body), so the same bound holds.
     """
-    from tests.conftest import require_liggghts, require_openfoam
-
-    require_openfoam()
-    require_liggghts()
     case = str(REPO / "cases" / "settling_sphere.toml")
-    sets = ["--set", 'coupling.backend="external"', "--set", "time.end=0.06", "--set", "output.interval=0.005",
-            "--set", "output.checkpoint_interval=0.01", "--set", "output.vtk=false"]
-    whole = tmp_path / "whole"
-    done = _coupler("run", case, "--out", str(whole), *sets)
-    assert done.returncode == 0, done.stderr
-    reference = _read(whole / "results.h5")
+    sets = (*EXTERNAL_SETS, "--set", f"coupling.dem_ranks={dem_ranks}")
+    reference = uninterrupted_external
     killed = tmp_path / "killed"
     proc = _coupler("run", case, "--out", str(killed), *sets, wait=False)
     deadline = time.time() + 600
@@ -157,5 +171,6 @@ def test_killed_external_coupled_run_resumes_where_it_stopped(tmp_path):
     got = _read(killed / "results.h5")
     np.testing.assert_allclose(got["time"], reference["time"], rtol=0, atol=1e-12)
     gap = float(np.abs(got["position"] - reference["position"]).max())
-    print(f"\nexternal resume: largest position difference from the uninterrupted run {gap:.3e} m")
+    print(f"\nexternal resume, LIGGGHTS on {dem_ranks} rank(s): largest position difference from the "
+          f"uninterrupted 1-rank run {gap:.3e} m")
     assert gap <= 1e-3 * 0.0025
