@@ -46,7 +46,6 @@ import math
 import numpy as np
 import pytest
 
-import coupler.coupling.solid_map as solid_map
 from coupler.case import loads_case
 from coupler.native.fluid import FluidModel
 from coupler.native.simulation import CoupledModel, RigidBodies
@@ -101,13 +100,14 @@ def unsteady_stokes_force(tau: float, phi: float) -> float:
     return 1.0 + added_mass + 9.0 * math.sqrt(tau / math.pi) + 4.5 * tau
 
 
-def _force_history(cells_per_d: int) -> tuple[np.ndarray, np.ndarray]:
+def _force_history(cells_per_d: int) -> tuple[np.ndarray, np.ndarray, str]:
     side = BOX * D
     text = CASE.format(side=side, cell=D / cells_per_d, rho=RHO, nu=NU, a=ACCELERATION, d=D, centre=side / 2)
     case = loads_case(text)
     fluid = FluidModel.from_case(case)
     bodies = RigidBodies.from_case(case, motion="fixed")
     model = CoupledModel(case, fluid, bodies)
+    forcing = str(getattr(model.map, "forcing", "covered"))
     dt = fluid.stable_dt()
     scale = RHO * math.pi / 6.0 * D**3 * ACCELERATION
     taus, forces = [], []
@@ -118,27 +118,27 @@ def _force_history(cells_per_d: int) -> tuple[np.ndarray, np.ndarray]:
     forces_arr = np.array(forces)
     # the sphere sits on a symmetry point of the grid: no force across the acceleration
     assert np.max(np.abs(forces_arr[:, 1:])) <= 1e-6 * np.max(np.abs(forces_arr[:, 0]))
-    return np.array(taus), forces_arr[:, 0]
+    return np.array(taus), forces_arr[:, 0], forcing
 
 
-def _errors(cells_per_d: int) -> list[float]:
-    taus, forces = _force_history(cells_per_d)
+def _errors(cells_per_d: int) -> tuple[list[float], str]:
+    taus, forces, forcing = _force_history(cells_per_d)
     phi = math.pi / 6.0 / BOX**3
     out = []
     for tau in TIMES:
         k = int(np.searchsorted(taus, tau))
         out.append(float(forces[k] / unsteady_stokes_force(float(taus[k]), phi) - 1.0))
-    return out
+    return out, forcing
 
 
-@pytest.mark.xfail(
-    not hasattr(solid_map, "FORCINGS"), strict=True,
-    reason="the covered forced set reaches beyond the sphere: +4 to +5 % at D/dx 8-16 (issue 14 item 3)",
-)
-def test_held_sphere_in_accelerated_liquid_feels_added_mass_and_history_force():
+def test_held_sphere_in_accelerated_liquid_feels_added_mass_and_history_force(request):
     """Exchange force within 3 % of the unsteady Stokes force at D/dx = 12, the error falling from 8."""
-    coarse = _errors(8)
-    fine = _errors(12)
+    coarse, forcing = _errors(8)
+    if forcing == "covered":
+        request.applymarker(pytest.mark.xfail(
+            strict=True, reason="the covered forced set reaches beyond the sphere: +4 to +5 % at D/dx 8-16 "
+                                "(issue 14 item 3)"))
+    fine, _ = _errors(12)
     print(f"added mass: F / F_ref - 1 at nu t / R^2 = {TIMES}: D/dx 8 {coarse}, D/dx 12 {fine}")
     assert all(abs(e) <= TOLERANCE for e in fine), fine
     assert all(abs(f) < abs(c) for f, c in zip(fine, coarse, strict=True)), (coarse, fine)
