@@ -98,8 +98,13 @@ def write_box_case(
     alpha_solid: npt.NDArray[np.float64] | None = None,
     solid_velocity: npt.NDArray[np.float64] | None = None,
     p_max_iter: int = 50,
+    cyclic: str = "",
 ) -> BoxCase:
-    """Write the case folder ``root`` and run blockMesh; returns a :class:`BoxCase`."""
+    """Write the case folder ``root`` and run blockMesh; returns a :class:`BoxCase`.
+
+    ``cyclic``: the axes (``"x"``, ``"xy"``, ...) whose two sides are a cyclic pair (patches
+    ``<axis>_min`` and ``<axis>_max``); the other sides are the ``walls`` patch.
+    """
     root.mkdir(parents=True, exist_ok=True)
     for sub in ("system", "constant", "0"):
         (root / sub).mkdir(exist_ok=True)
@@ -109,11 +114,18 @@ def write_box_case(
     def put(rel: str, cls: str, body: str) -> None:
         (root / rel).write_text(HEADER.format(cls=cls, obj=Path(rel).name) + body)
 
+    sides = {"x": ("(0 4 7 3)", "(1 2 6 5)"), "y": ("(0 1 5 4)", "(3 7 6 2)"), "z": ("(0 3 2 1)", "(4 5 6 7)")}
+    unknown = set(cyclic) - set(sides)
+    if unknown:
+        raise ValueError(f"write_box_case: cyclic axes {sorted(unknown)} unknown, valid: x, y, z")
+    patches = [f"{a}_{end} {{ type cyclic; neighbourPatch {a}_{other}; faces ( {sides[a][k]} ); }}"
+               for a in cyclic for k, (end, other) in enumerate((("min", "max"), ("max", "min")))]
+    wall_faces = " ".join(f for a, pair in sides.items() if a not in cyclic for f in pair)
     put("system/blockMeshDict", "dictionary", f"""
 convertToMeters 1;
 vertices ( (0 0 0) ({lx} 0 0) ({lx} {ly} 0) (0 {ly} 0) (0 0 {lz}) ({lx} 0 {lz}) ({lx} {ly} {lz}) (0 {ly} {lz}) );
 blocks ( hex (0 1 2 3 4 5 6 7) ({nx} {ny} {nz}) simpleGrading (1 1 1) );
-boundary ( walls {{ type wall; faces ( (0 4 7 3) (1 2 6 5) (0 1 5 4) (3 7 6 2) (0 3 2 1) (4 5 6 7) ); }} );
+boundary ( walls {{ type wall; faces ( {wall_faces} ); }} {" ".join(patches)} );
 """)
     put("system/controlDict", "dictionary", f"""
 application {solver};
@@ -175,28 +187,29 @@ solidReset
 }}
 """)
     case = BoxCase(root, shape, length)
-    walls = {"walls": {"type": "noSlip"}}
+    pairs = {f"{a}_{end}": {"type": "cyclic"} for a in cyclic for end in ("min", "max")}
+    walls = {"walls": {"type": "noSlip"}, **pairs}
     n = case.n_cells
     u0 = np.broadcast_to(np.array(initial_velocity, dtype=np.float64), (n, 3)).copy()
     write_field(root / "0/U", FoamField("U", "volVectorField", Dimensions((0, 1, -1, 0, 0, 0, 0)), u0,
-                                        {"walls": {"type": "slip"}} if np.any(u0) else walls))
+                                        {"walls": {"type": "slip"}, **pairs} if np.any(u0) else walls))
     pdims = Dimensions((1, -1, -2, 0, 0, 0, 0)) if interfoam else Dimensions((0, 2, -2, 0, 0, 0, 0))
     write_field(root / f"0/{p_name}", FoamField(p_name, "volScalarField", pdims, 0.0,
                                                 {"walls": {"type": "fixedFluxPressure" if interfoam else
-                                                           "zeroGradient", "value": 0.0}}))
+                                                           "zeroGradient", "value": 0.0}, **pairs}))
     if interfoam:
         level = length[2] if water_level is None else water_level
         water = (case.centres[:, 2] < level).astype(np.float64)
         write_field(root / "0/alpha.water", FoamField("alpha.water", "volScalarField",
                                                       Dimensions((0, 0, 0, 0, 0, 0, 0)), water,
-                                                      {"walls": {"type": "zeroGradient"}}))
+                                                      {"walls": {"type": "zeroGradient"}, **pairs}))
     if alpha_solid is not None:
         write_field(root / "0/alpha.solid", FoamField("alpha.solid", "volScalarField",
                                                       Dimensions((0, 0, 0, 0, 0, 0, 0)), alpha_solid,
                                                       {"walls": {"type": "zeroGradient"}}))
     if solid_velocity is not None:
         write_field(root / "0/Us", FoamField("Us", "volVectorField", Dimensions((0, 1, -1, 0, 0, 0, 0)),
-                                             solid_velocity, {"walls": {"type": "zeroGradient"}}))
+                                             solid_velocity, {"walls": {"type": "zeroGradient"}, **pairs}))
     result = subprocess.run(["blockMesh", "-case", str(root)], capture_output=True, text=True, env=foam_env(),
                             check=False)
     if result.returncode != 0:

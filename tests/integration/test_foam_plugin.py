@@ -322,3 +322,68 @@ def test_correcting_phi_breaks_boundedness_so_it_is_off(plugin: Path, tmp_path: 
     assert overshoot_on > 0.04
     assert overshoot_on > 4 * overshoot_off
     assert np.max(np.abs(u_on - u_off)[~block]) > 0.05 * 0.1
+
+
+def test_viscous_force_density_in_plane_poiseuille_flow(plugin: Path, tmp_path: Path) -> None:
+    """The plugin's force density over a sphere in plane Poiseuille flow = mu u'' V within 2 %.
+
+    Between no-slip walls at z = 0 and H, periodic in x and y, the water moves with
+    ``u_x = 4 U0 z (H - z) / H^2``: ``div(2 mu S) = mu u''(z) e_x = -8 mu U0 / H^2 e_x`` everywhere
+    and the pressure has no gradient along x (the flow is undriven; over the one step of 1 ms
+    it decays by ``nu t u'' / U0 = 5e-6``, the wall layers reach sqrt(nu t) = 0.03 mm, the sphere
+    is 7 cells from the walls). The sphere (D = 16 mm, 10 cells per D) sent over the exchange
+    moves with the water at each cell: ``Us`` is the profile at the end of the step (decayed by
+    ``nu u'' dt``), so that the reset (``forcing matrix``, as coupled runs use it) leaves the flow
+    it samples as it is. ``sum alpha f_x V`` is then the viscous force on that volume of water,
+    ``mu u'' V_alpha`` (``V_alpha = sum alpha V``). Gauss-linear gradients and divergence are exact
+    for a quadratic on a uniform mesh, so the 2 % of issue 14 is far above the discretisation
+    (measured: 1 - 9e-6); a plugin without the viscous term reports 0. With ``Us`` the profile at
+    the start of the step the region does not slow down with the water, and the pressure that
+    the matrix forcing builds to hold it adds 28 % (an added-mass reaction, not the stress).
+    """
+    height, u0 = 0.04, 0.01  # m, m/s
+    diameter = 0.016
+    dx = diameter / 10
+    shape = (16, 16, 25)
+    length = (shape[0] * dx, shape[1] * dx, shape[2] * dx)
+    mu = RHO_WATER * 1.004e-6  # Pa s, foam_box_case's water
+    assert abs(length[2] - height) < 1e-12
+    centre = np.array([0.5 * length[0], 0.5 * length[1], 0.5 * height])
+    with FoamExchange("unix", tmp_path / "run", timeout=60.0) as ex:
+        case = BoxCase(tmp_path / "case", shape, length)
+        z = case.centres[:, 2]
+        profile = np.zeros((case.n_cells, 3))
+        profile[:, 0] = 4.0 * u0 * z * (height - z) / height**2
+        # the water's velocity at the end of the step: the profile decays by nu u'' dt
+        moving = profile.copy()
+        moving[:, 0] += -8.0 * mu / RHO_WATER * u0 / height**2 * 1e-3
+        case = write_box_case(tmp_path / "case", shape, length, plugin, steps=1, rho_fluid=RHO_WATER,
+                              function_object=ex.function_object_text(plugin), cyclic="xy")
+        walls = {"walls": {"type": "noSlip"}, **{f"{a}_{e}": {"type": "cyclic"} for a in "xy" for e in ("min", "max")}}
+        write_field(case.root / "0/U", FoamField("U", "volVectorField", Dimensions((0, 1, -1, 0, 0, 0, 0)),
+                                                 profile, walls))
+        alpha = _sphere_fraction(case, centre, 0.5 * diameter, dx)
+        log = case.root / "log.interFoam"
+        with log.open("w") as handle:
+            proc = subprocess.Popen(["interFoam", "-case", str(case.root)], stdout=handle,
+                                    stderr=subprocess.STDOUT, env=foam_env())
+        try:
+            ex.attach(proc, log)
+            geo = ex.accept()
+            np.testing.assert_allclose(geo.centres, case.centres, rtol=0, atol=1e-12)
+            ex.send_solid(alpha, moving)
+            state = ex.receive()
+            assert state is not None
+            ex.send_solid(alpha, moving)
+            assert ex.receive() is None
+            assert proc.wait(timeout=60) == 0, log.read_text()[-2000:]
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    f = state.fields["forceDensity"]
+    solid_volume = float(np.sum(alpha * geo.volumes))
+    force = np.sum(alpha[:, None] * f * geo.volumes[:, None], axis=0)
+    expected = -8.0 * mu * u0 / height**2 * solid_volume
+    print(f"Poiseuille: F_x / (mu u'' V) = {force[0] / expected:.6f}, F_y / (mu u'' V) = {force[1] / expected:.2e}")
+    assert abs(force[0] / expected - 1.0) <= 0.02, (force, expected)
+    assert abs(force[1]) <= 0.02 * abs(expected)

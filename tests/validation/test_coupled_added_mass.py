@@ -35,7 +35,7 @@ at D/dx = 12 moves the reference by < 0.3 %. Re = a t D / nu < 1e-5: Stokes flow
 
 Measured with the interface-reconstruction forcing (issue 14 item 3): +5.7 / +3.9 % at D/dx = 8,
 +1.8 / +0.7 % at D/dx = 12 (``nu t / R^2`` = 0.05 / 0.1). With the covered forced set (every
-location with a sub-sample inside) the error stays at +4 to +5 % from D/dx = 8 to 16: the forced
+location with a sub-sample inside) the error stays at +4 to +5 % from D/dx = 8 to 16 (+4.6 / +4.5 % at 16): the forced
 shell reaches beyond the sphere, the test is marked as an expected failure there.
 """
 
@@ -142,3 +142,29 @@ def test_held_sphere_in_accelerated_liquid_feels_added_mass_and_history_force(re
     print(f"added mass: F / F_ref - 1 at nu t / R^2 = {TIMES}: D/dx 8 {coarse}, D/dx 12 {fine}")
     assert all(abs(e) <= TOLERANCE for e in fine), fine
     assert all(abs(f) < abs(c) for f, c in zip(fine, coarse, strict=True)), (coarse, fine)
+
+
+def test_exchange_force_is_the_momentum_the_liquid_lost():
+    """Each step, the exchange force = ``rho_f a L^3 - dP/dt`` of the liquid, to round-off.
+
+    In the periodic box the body force puts ``rho_f a L^3`` into the liquid, advection, viscosity
+    and the projection move momentum without creating any, and the reset of the held sphere is the
+    only sink; the exchange force must be that sink whatever the forced set (D/dx = 8, 10 steps).
+    A coupling force of the wrong sign, or momentum counted twice, fails it by O(1).
+    """
+    side = BOX * D
+    text = CASE.format(side=side, cell=D / 8, rho=RHO, nu=NU, a=ACCELERATION, d=D, centre=side / 2)
+    case = loads_case(text)
+    fluid = FluidModel.from_case(case)
+    model = CoupledModel(case, fluid, RigidBodies.from_case(case, motion="fixed"))
+    dt = fluid.stable_dt()
+    cell = fluid.grid.cell_volume
+
+    def momentum() -> float:
+        return RHO * float(np.sum(fluid.u_fcc[:-1])) * cell  # the last x face is the first one again
+
+    for _ in range(10):
+        before = momentum()
+        model.step(dt)
+        budget = RHO * ACCELERATION * side**3 - (momentum() - before) / dt
+        assert abs(model.fluid_force[0][0] / budget - 1.0) <= 1e-9, (model.fluid_force[0], budget)
