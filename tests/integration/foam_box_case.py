@@ -125,7 +125,7 @@ def write_box_case(
 convertToMeters 1;
 vertices ( (0 0 0) ({lx} 0 0) ({lx} {ly} 0) (0 {ly} 0) (0 0 {lz}) ({lx} 0 {lz}) ({lx} {ly} {lz}) (0 {ly} {lz}) );
 blocks ( hex (0 1 2 3 4 5 6 7) ({nx} {ny} {nz}) simpleGrading (1 1 1) );
-boundary ( walls {{ type wall; faces ( {wall_faces} ); }} {" ".join(patches)} );
+boundary ( walls {{ type wall; faces ( {wall_faces} ); }}{"".join(" " + patch for patch in patches)} );
 """)
     put("system/controlDict", "dictionary", f"""
 application {solver};
