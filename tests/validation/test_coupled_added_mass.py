@@ -8,7 +8,7 @@ added, and the force is the momentum the reset takes out of the fluid (``force_m
 
 Reference: for a sphere held in an unbounded liquid whose velocity far away is ``U(t) = a t``,
 the unsteady Stokes equations give exactly (Basset 1888; Maxey & Riley 1983, Phys. Fluids 26,
-883, Eq. (6) with the sphere at rest)
+883, the sphere at rest)
 
     F / (rho_f V a) = (1 + C_m) + 9 sqrt(nu t / pi) / R + (9/2) nu t / R^2,   C_m = 1/2,
 
