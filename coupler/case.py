@@ -40,6 +40,7 @@ __all__ = [
     "Bed",
     "GrainClassSpec",
     "ExplicitBody",
+    "GrainFeed",
     "GrainsSpec",
     "Contact",
     "TimeControl",
@@ -230,7 +231,9 @@ class Boundary(_Model):
     ``type``: ``no_slip``, ``free_slip`` (walls), ``periodic`` (paired with the opposite
     face), ``inflow`` (exactly one of ``discharge`` m3/s, ``hydrograph`` [[t_s, Q_m3s], ...],
     ``velocity`` m/s; ``depth`` m of water at the inlet with a free surface), ``outflow``,
-    ``atmosphere`` (open top at ambient pressure).
+    ``atmosphere`` (open top at ambient pressure). A ``no_slip`` wall with ``wall_function = true``
+    takes its shear stress from the log law at the first cell (``roughness`` k_s in m, 0: smooth;
+    :mod:`coupler.native.wall_model`) instead of resolving the viscous layer.
     """
 
     type: Literal["no_slip", "free_slip", "periodic", "inflow", "outflow", "atmosphere"] = "no_slip"
@@ -238,9 +241,15 @@ class Boundary(_Model):
     hydrograph: tuple[tuple[NonNegativeFloat, NonNegativeFloat], ...] | None = None
     velocity: PositiveFloat | None = None
     depth: PositiveFloat | None = None
+    wall_function: Bool = False
+    roughness: NonNegativeFloat = 0.0
 
     @model_validator(mode="after")
     def _inflow(self) -> Boundary:
+        if (self.wall_function or self.roughness > 0.0) and self.type != "no_slip":
+            raise ValueError(f"wall_function and roughness apply to a no_slip wall only, not {self.type}")
+        if self.roughness > 0.0 and not self.wall_function:
+            raise ValueError("roughness needs wall_function = true")
         given = [k for k in ("discharge", "hydrograph", "velocity") if getattr(self, k) is not None]
         if self.type == "inflow":
             if len(given) != 1:
@@ -391,6 +400,23 @@ class InitialRun(_Model):
     velocity: Literal["keep", "rest"] = "keep"
 
 
+class GrainFeed(_Model):
+    """Gravel fed at the inlet (``grains.feed``, native DEM only: :mod:`coupler.feed`).
+
+    ``rate``: the fed mass (kg/s), shared among ``classes`` (default: all) in proportion to their
+    ``fraction`` (mass basis); ``start``: when the feed begins (s); ``region``: where grains enter
+    (default: the first ``2 D_max`` of the flume above the bed, up to the inflow's water level);
+    ``velocity``: their entry velocity (default: the inflow's speed along the flow, at rest in a
+    scene without an inflow).
+    """
+
+    rate: PositiveFloat
+    classes: tuple[SafeName, ...] | None = None
+    start: NonNegativeFloat = 0.0
+    region: Box | None = None
+    velocity: Vector3 | None = None
+
+
 class GrainsSpec(_Model):
     """The moving grains."""
 
@@ -406,6 +432,7 @@ class GrainsSpec(_Model):
     classes: tuple[GrainClassSpec, ...]
     bodies: tuple[ExplicitBody, ...] = ()
     initial: InitialRun | None = None
+    feed: GrainFeed | None = None
 
     @model_validator(mode="after")
     def _count(self) -> GrainsSpec:
@@ -414,6 +441,10 @@ class GrainsSpec(_Model):
         names = [c.name for c in self.classes]
         if len(set(names)) != len(names):
             raise ValueError(f"class names must be unique (got {names})")
+        if self.feed is not None and self.feed.classes is not None:
+            unknown = [c for c in self.feed.classes if c not in names]
+            if unknown or not self.feed.classes:
+                raise ValueError(f"feed.classes: {unknown or '[]'} are not among the classes {names}")
         if self.initial is not None:
             if self.bodies or self.count is not None or self.packing_height is not None:
                 raise ValueError("grains.initial takes the grains of an earlier run: no bodies, count or "
@@ -580,6 +611,13 @@ class Case(_Model):
                 f"output.interval {self.output_interval:g} s over time.end {self.time.end:g} s gives {frames:.4g} "
                 f"frames, above output.max_frames = {self.output.max_frames} (raise the interval or max_frames)"
             )
+        if self.grains is not None and self.grains.feed is not None:
+            if self.coupling.dem_engine != "native":
+                raise ValueError(f"grains.feed: the feed runs on the native DEM only (coupling.dem is "
+                                 f"'{self.coupling.dem_engine}')")
+            if self.grains.feed.start >= self.time.end:
+                raise ValueError(f"grains.feed.start: {self.grains.feed.start:g} s is not before time.end "
+                                 f"{self.time.end:g} s")
         self._inside_domain()
         return self
 
@@ -591,6 +629,8 @@ class Case(_Model):
             regions.append(("fluid.water_region", self.fluid.water_region))
         if self.grains is not None and self.grains.region is not None and self.grains.initial is None:
             regions.append(("grains.region", self.grains.region))
+        if self.grains is not None and self.grains.feed is not None and self.grains.feed.region is not None:
+            regions.append(("grains.feed.region", self.grains.feed.region))
         for key, box in regions:
             for a in range(3):
                 slack = 0.5 * self.domain.cell_size[a]
@@ -1013,6 +1053,9 @@ KEY_DOCS: dict[str, str] = {
     "boundaries.<face>.hydrograph": "[[t s, Q m3/s], ...] linear in time, held beyond its ends (inflow)",
     "boundaries.<face>.velocity": "m/s into the domain (inflow)",
     "boundaries.<face>.depth": "m, water depth at the inlet (inflow with a free surface)",
+    "boundaries.<face>.wall_function": "no_slip wall: shear stress from the log law at the first cell instead of the "
+    "unresolved viscous layer (coarse grids; OpenFOAM: nutUSpaldingWallFunction / nutURoughWallFunction)",
+    "boundaries.<face>.roughness": "m, equivalent sand roughness k_s of a wall_function wall (0: smooth)",
     "bed": "table; absent = no bed (the z_min boundary is the floor)",
     "bed.type": "flat = a wall plane at elevation; grains = a fixed rough layer of spheres",
     "bed.elevation": "m; z of the bed base (default domain.lower z)",
@@ -1045,6 +1088,14 @@ KEY_DOCS: dict[str, str] = {
     "grains.bodies.velocity": "m/s",
     "grains.bodies.quaternion": "unit quaternion, scalar first, body-to-world",
     "grains.bodies.omega": "rad/s, world frame",
+    "grains.feed": "gravel fed at the inlet (native DEM): { rate = kg/s, classes = [names], start = s, region = "
+    "{lower, upper}, velocity = [m/s] }",
+    "grains.feed.rate": "kg/s of grains entering, shared among the fed classes by their mass fractions",
+    "grains.feed.classes": "names of the fed classes (default: all)",
+    "grains.feed.start": "s; time the feed begins",
+    "grains.feed.region": "{lower, upper} m; where fed grains enter (default: the first 2 D_max of the box above the "
+    "bed, up to the inflow's water level)",
+    "grains.feed.velocity": "m/s; entry velocity (default: the inflow speed along x, else at rest)",
     "grains.initial": "start from the grains of an earlier run: { run = RUN_DIR, frame = -1, velocity = keep | rest }",
     "grains.initial.run": "the run folder (or its results.h5), relative to the case file",
     "grains.initial.frame": "frame index of that run (negative: from the end)",

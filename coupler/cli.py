@@ -111,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _validate(args: argparse.Namespace) -> int:
     from coupler.case import load_case
     from coupler.checks import estimate_memory, format_bytes, memory_limit
+    from coupler.feed import check_feed
     from coupler.placement import initial_run_results
 
     failures = 0
@@ -119,6 +120,7 @@ def _validate(args: argparse.Namespace) -> int:
             case = load_case(path, args.overrides)
             if case.grains is not None and case.grains.initial is not None:
                 initial_run_results(case)  # the earlier run the grains come from must be there
+            check_feed(case)
         except CouplerError as exc:
             print(f"coupler: error: {_one_line(exc)}", file=sys.stderr)
             failures += 1

@@ -48,10 +48,19 @@ class InitialBodies:
     quaternion: FloatArray
     velocity: FloatArray
     omega: FloatArray
+    #: Time each body enters the box (s): 0 for the grains there at the start, the schedule of
+    #: ``grains.feed`` for the fed ones (:mod:`coupler.feed`); None: all there at the start.
+    entry_time: FloatArray | None = None
+    feed: object | None = None
 
     @property
     def count(self) -> int:
         return len(self.class_index)
+
+    @property
+    def entry_times(self) -> FloatArray:
+        """:attr:`entry_time`, zeros when no grain is fed (s)."""
+        return np.zeros(self.count) if self.entry_time is None else self.entry_time
 
     @property
     def diameter(self) -> FloatArray:
@@ -164,13 +173,34 @@ def _placement_region(case: Case) -> Box:
 
 
 def initial_bodies(case: Case) -> InitialBodies:
-    """The initial grains of a case (deterministic for ``grains.seed``).
+    """The bodies of a case (deterministic for ``grains.seed``): the grains there at the start,
+    then those of ``grains.feed`` (parked upstream of the box until their entry time, :mod:`coupler.feed`).
 
     Raises
     ------
     CaseError
-        Bodies that do not fit, overlap at start or lie outside the domain.
+        Bodies that do not fit, overlap at start or lie outside the domain; a feed that cannot fit.
     """
+    bodies = _starting_bodies(case)
+    if case.grains is None or case.grains.feed is None:
+        return bodies
+    from coupler.feed import feed_schedule
+
+    grains = bodies.templates
+    schedule = feed_schedule(case, [g.mass for g in grains], [g.bounding_radius for g in grains])
+    k = schedule.count
+    cat = np.concatenate
+    return InitialBodies(
+        grains, bodies.class_names, cat([bodies.class_index, schedule.class_index]),
+        cat([bodies.position, schedule.park_positions()]),
+        cat([bodies.quaternion, np.tile([1.0, 0.0, 0.0, 0.0], (k, 1))]),
+        cat([bodies.velocity, np.zeros((k, 3))]), cat([bodies.omega, np.zeros((k, 3))]),
+        entry_time=cat([np.zeros(bodies.count), schedule.entry_time]), feed=schedule,
+    )
+
+
+def _starting_bodies(case: Case) -> InitialBodies:
+    """The grains in the box at t = 0."""
     spec = case.grains
     if spec is None:
         return InitialBodies([], [], np.zeros(0, np.int64), *(np.zeros((0, k)) for k in (3, 4, 3, 3)))

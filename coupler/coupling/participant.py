@@ -30,6 +30,8 @@ name                     direction  where       meaning
 ``inertia``              DEM ->     per body    principal moments (kg m2), ``(N, 3)``
 ``contact_force``        DEM ->     per body    sum of the contact forces (N)
 ``exit_time``            DEM ->     per body    time it left the domain (s), ``inf`` while inside
+``active``               DEM ->     per body    in the box now (bool): entered (a fed grain, ``grains.feed``)
+                                                and not left
 ``sphere_position``      DEM ->     per sphere  sphere centres (m), wrapped into the box, ``(S, 3)``
 ``sphere_radius``        DEM ->     per sphere  (m), ``(S,)``
 ``sphere_body``          DEM ->     per sphere  owning body, ``(S,)`` int
@@ -107,6 +109,7 @@ QUANTITIES: dict[str, Quantity] = {
         Quantity("inertia", "dem->", "body", "kg m2", "principal moments"),
         Quantity("contact_force", "dem->", "body", "N", "sum of contact forces"),
         Quantity("exit_time", "dem->", "body", "s", "time the body left, inf inside"),
+        Quantity("active", "dem->", "body", "-", "in the box now: entered and not left"),
         Quantity("sphere_position", "dem->", "sphere", "m", "sphere centres, wrapped"),
         Quantity("sphere_radius", "dem->", "sphere", "m", "sphere radii"),
         Quantity("sphere_body", "dem->", "sphere", "-", "owning body"),
@@ -137,6 +140,7 @@ BODY_READ = (
     "inertia",
     "contact_force",
     "exit_time",
+    "active",
     "sphere_position",
     "sphere_radius",
     "sphere_body",

@@ -199,7 +199,7 @@ class CoupledStep:
         self.omega = np.asarray(dem.read("omega"), dtype=np.float64)
         self.quaternion = np.asarray(dem.read("quaternion"), dtype=np.float64)
         self.sphere_position = np.asarray(dem.read("sphere_position"), dtype=np.float64)
-        self.active = ~np.isfinite(np.asarray(dem.read("exit_time"), dtype=np.float64))
+        self.active = np.asarray(dem.read("active"), dtype=bool)
 
     def _write_solid(self) -> None:
         for name, values in self.map.fluid_fields(self.position, self.velocity, self.omega).items():

@@ -256,6 +256,12 @@ def _boundary_conditions(
             U = p = alpha = nut = {"type": "cyclic"}
         elif kind == "no_slip":
             U, p = {"type": "noSlip"}, dict(wall_p)
+            b = case.boundaries.face(face)
+            if b.wall_function and b.roughness > 0.0:
+                nut = {"type": "nutURoughWallFunction", "roughnessHeight": b.roughness, "roughnessConstant": 0.5,
+                       "roughnessFactor": 1.0, "value": 0.0}
+            elif b.wall_function:
+                nut = {"type": "nutUSpaldingWallFunction", "value": 0.0}
         elif kind == "free_slip":
             U, p = {"type": "slip"}, dict(wall_p)
         elif kind == "inflow":
@@ -308,6 +314,10 @@ def _check_supported(case: Case, solver: str) -> None:
             "tilted gravity is not periodic in p_rgh; use inflow/outflow faces or the native backend")
     if fluid.surface_tension > 0 and solver != "interFoam":
         raise CaseError(f"{src}: fluid.surface_tension: needs a free surface (interFoam)")
+    for face in FACES:
+        if case.boundaries.face(face).wall_function and case.turbulence.model != "smagorinsky":
+            raise CaseError(f"{src}: boundaries.{face}.wall_function: OpenFOAM's wall functions act through nut: "
+                            "needs turbulence.model = 'smagorinsky' on the openfoam fluid")
 
 
 def check_foam_case(case: Case) -> None:

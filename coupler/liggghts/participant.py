@@ -358,6 +358,8 @@ class LiggghtsParticipant(DemParticipant):
             return self._inertia.copy()
         if name == "exit_time":
             return self._exit_time.copy()
+        if name == "active":  # LIGGGHTS runs no feed: every body is in from the start
+            return ~np.isfinite(self._exit_time)
         if name == "sphere_radius":
             return self._sphere_radius.copy()
         if name == "sphere_body":

@@ -33,6 +33,7 @@ from coupler.native.free_surface import VolumeOfFluid, initial_water_fraction
 from coupler.native.grid import Grid, divergence_ccc
 from coupler.native.pressure import PoissonProblem, PressureReport, solve_pressure
 from coupler.native.turbulence import Smagorinsky, turbulence_from_case
+from coupler.native.wall_model import friction_velocity
 
 __all__ = ["FluidModel", "Phase", "ADVECTION_SCHEMES", "TIME_INTEGRATIONS"]
 
@@ -330,7 +331,32 @@ class FluidModel:
             forces = self.vof.surface_tension_force(self.alpha_ccc, self.surface_tension)
             for axis, (f, force) in enumerate(zip((fu, fv, fw), forces, strict=True)):
                 f += force / self._face_average(self.rho_ccc, axis)
+        self._wall_stress((u, v, w), (fu, fv, fw))
         return fu, fv, fw
+
+    def _wall_stress(self, velocity: tuple[FloatArray, ...], tendency: tuple[FloatArray, ...]) -> None:
+        """The log-law stress of the wall-function walls on their first momentum cells, in place
+        (:mod:`coupler.native.wall_model`: ``du/dt -= u*^2 sign(u) / h``, h the cell across the wall)."""
+        grid = self.grid
+        nu_ccc = None
+        for axis in range(3):
+            for upper in (False, True):
+                side = self.boundaries.side(axis, upper)
+                if not side.wall_function:
+                    continue
+                if nu_ccc is None:
+                    nu_ccc = self.mu_ccc / self.rho_ccc
+                h = grid.spacing[axis]
+                for comp in range(3):
+                    if comp == axis:
+                        continue
+                    layer = [slice(None)] * 3
+                    layer[axis] = grid.shape[axis] - 1 if upper else 0
+                    layer = tuple(layer)
+                    u = velocity[comp][layer]
+                    nu = self._face_average(nu_ccc, comp)[layer]
+                    ustar = friction_velocity(u, 0.5 * h, nu, side.roughness)
+                    tendency[comp][layer] -= np.sign(u) * ustar * ustar / h
 
     def _set_mass_fluxes(self, velocity: tuple[FloatArray, ...], water_flux: tuple[FloatArray, ...]) -> None:
         """Face mass fluxes ``m = rho_w F + rho_a (u - F)`` (kg/m2/s) of the water-fraction step

@@ -14,6 +14,7 @@ type         normal velocity       tangential velocity cell scalar
 ============ ===================== =================== ==================
 no_slip      0 on face, ghost -m   ghost -m            ghost m
 free_slip    0 on face, ghost -m   ghost m             ghost m
+wall func.   0 on face, ghost -m   ghost m (+ stress)  ghost m
 periodic     wrap                  wrap                wrap
 inflow       prescribed, ghost = f ghost -m            ghost m (alpha: inlet)
 outflow      extrapolated, ghost=f ghost m             ghost m
@@ -70,6 +71,8 @@ class FluidBoundary:
     discharge: Callable[[float], float] | None = None
     depth: float | None = None
     base: float = 0.0
+    wall_function: bool = False
+    roughness: float = 0.0
 
     def __post_init__(self) -> None:
         if self.type not in BOUNDARY_TYPES:
@@ -109,7 +112,7 @@ class FluidBoundaries:
                     discharge = b.discharge_at
                 sides[side] = FluidBoundary("inflow", b.velocity, discharge, b.depth, base)
             else:
-                sides[side] = FluidBoundary(b.type)
+                sides[side] = FluidBoundary(b.type, wall_function=b.wall_function, roughness=b.roughness)
         return cls(sides)
 
     @classmethod
@@ -266,6 +269,9 @@ def _ghost_map(grid: Grid, boundaries: FluidBoundaries, location: str):
             lo = boundaries.side(axis, False).type
             hi = boundaries.side(axis, True).type
             if location in ("u", "v", "w"):
+                # a wall-function wall: the log-law stress replaces the resolved one (free-slip ghosts)
+                lo = "free_slip" if boundaries.side(axis, False).wall_function else lo
+                hi = "free_slip" if boundaries.side(axis, True).wall_function else hi
                 normal = "uvw".index(location) == axis
                 maps.append(_axis_map(grid.shape[axis], normal, lo, hi, None))
             else:

@@ -355,6 +355,10 @@ class NativeDem(DemParticipant):
             et = np.array(m.exit_time, dtype=np.float64, copy=True)
             et[~np.isfinite(et)] = np.inf
             return et
+        if name == "active":
+            if not self._contacts:
+                return np.ones(self.n_bodies, dtype=bool)
+            return np.array(m.active, dtype=bool, copy=True)
         if name == "sphere_radius":
             return self._radius.copy()
         if name == "sphere_body":

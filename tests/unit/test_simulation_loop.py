@@ -163,6 +163,8 @@ class FakeDem(DemParticipant):
             return np.array([t[k].principal_moments for k in self.init.class_index])
         if name == "exit_time":
             return np.full(n, np.inf)
+        if name == "active":
+            return np.ones(n, dtype=bool)
         if name == "sphere_position":
             return np.concatenate([self.x[b] + t[k].spheres_body.centres for b, k in enumerate(self.init.class_index)])
         if name == "sphere_radius":

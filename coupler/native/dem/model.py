@@ -180,6 +180,8 @@ class DemModel:
         overlap_tolerance: float = 0.01,
         source: str = "<model>",
         threads: int | None = None,
+        entry_time: npt.ArrayLike | None = None,
+        feed: Any = None,
     ) -> None:
         self.threads = threads
         if sort not in SORTS:
@@ -226,7 +228,15 @@ class DemModel:
                                          np.full(self.n_fixed, -1, dtype=np.int64)])
         if np.any(self._all_radius <= 0.0):
             raise CouplerError(f"{source}: sphere radii must be > 0")
-        self._active = np.ones(n, dtype=np.bool_)
+        # a fed grain (coupler.feed) waits, inactive, until its entry time; NaN: not entered yet
+        self.feed = feed
+        planned = np.zeros(n) if entry_time is None else np.asarray(entry_time, dtype=np.float64).reshape(n)
+        self._fed = np.zeros(n, dtype=np.bool_)
+        if feed is not None:
+            self._fed[n - feed.count:] = True  # the fed grains follow those there at the start
+        self._active = ~self._fed
+        self._entry_time = np.where(self._active, 0.0, np.nan)
+        self._planned_entry = planned
         self._exit_time = np.full(n, np.nan)
         self._external_force = np.zeros((n, 3))
         self._external_torque = np.zeros((n, 3))
@@ -292,7 +302,8 @@ class DemModel:
                     ContactLaw.from_case(case.contact, rolling_friction), walls=walls_from_case(case),
                     gravity=case.domain.gravity,
                     domain_lower=case.domain.lower, domain_upper=case.domain.upper,
-                    fixed_centres=fixed_c, fixed_radii=fixed_r, source=src, **options)
+                    fixed_centres=fixed_c, fixed_radii=fixed_r, source=src, entry_time=bodies.entry_time,
+                    feed=bodies.feed, **options)
         model.case_time_step(case)
         return model
 
@@ -347,10 +358,11 @@ class DemModel:
         s = self.n_spheres
         if not s:
             return
-        c = self._all_position[:s]
-        r = self._all_radius[:s]
-        body = self._all_body[:s]
-        bad = np.zeros(s, dtype=bool)
+        inside = self._active[self._all_body[:s]]  # fed grains wait outside the box
+        c = self._all_position[:s][inside]
+        r = self._all_radius[:s][inside]
+        body = self._all_body[:s][inside]
+        bad = np.zeros(len(r), dtype=bool)
         for a in range(3):
             if not self.periodic[a]:
                 bad |= (c[:, a] < self.lower[a]) | (c[:, a] > self.upper[a])
@@ -418,6 +430,8 @@ class DemModel:
             self.time += dt * max(n_steps, 0)
             return
         self.check_dt(dt, key="dem step")
+        if self.feed is not None:
+            self.enter_due(self.time + dt)
         before = self._position.copy()
         with self._thread_count() as n_threads:
             started = time.perf_counter()
@@ -447,6 +461,55 @@ class DemModel:
             *self.law.kernel_args(), self.law.friction, self._velocity_predicted, self._omega_predicted,
             self.law.rolling_friction, self.law.cap_code)
         return out
+
+    def enter_due(self, now: float) -> None:
+        """Fed grains due by ``now`` (s) enter the feed region where they touch nothing (coupler.feed).
+
+        The draws are seeded by (seed, body, DEM step), so a resumed run repeats them; a grain that
+        finds no free place waits for the next call."""
+        from coupler.feed import free_entry
+        from coupler.placement import rotation_matrix
+
+        due = np.flatnonzero(np.isnan(self._entry_time) & (self._planned_entry <= now * (1.0 + 1e-12)))
+        if not len(due):
+            return
+        feed = self.feed
+        s = self.n_spheres
+        for b in due:
+            lo, hi = self.body_sphere_start[b], self.body_sphere_start[b + 1]
+            live = np.concatenate([self._active[self._all_body[:s]], np.ones(self.n_fixed, dtype=bool)])
+            clump = self.clumps[self.class_index[b]]
+            bounding = float(np.max(np.linalg.norm(clump.offsets, axis=1) + clump.radii))
+            rng = np.random.default_rng([feed.seed, int(b), int(self.steps)])
+            found = free_entry(clump.offsets, clump.radii, bounding, feed.lower, feed.upper,
+                               self._all_position[live], self._all_radius[live], self.walls.point, self.walls.normal,
+                               rng)
+            if found is None:
+                continue
+            p, q = found
+            self._position[b] = p
+            self._quaternion[b] = q
+            self._velocity[b] = feed.velocity
+            self._omega_body[b] = 0.0
+            self._omega[b] = 0.0
+            self._velocity_predicted[b] = feed.velocity
+            self._omega_predicted[b] = 0.0
+            self._body_force[b] = 0.0
+            self._body_torque[b] = 0.0
+            self._image[b] = 0.0
+            self._all_position[lo:hi] = p + self._sphere_offset[lo:hi] @ rotation_matrix(q).T
+            self._reference[lo:hi] = np.inf  # the Verlet list is rebuilt at the next step, with it
+            self._active[b] = True
+            self._entry_time[b] = now
+
+    @property
+    def entry_time(self) -> FloatArray:
+        """Time (s) each body entered: 0 for those there at the start, NaN for a fed grain still waiting."""
+        return self._view(self._entry_time)
+
+    def fed_mass(self) -> float:
+        """Mass (kg) of the fed grains that have entered so far."""
+        return float(self._mass[self._fed & np.isfinite(self._entry_time)].sum())
 
     # ------------------------------------------------------------------ state (read-only views)
     @staticmethod
@@ -581,7 +644,7 @@ class DemModel:
         return (orbital + spin).sum(axis=0)
 
     # ------------------------------------------------------------------ checkpoints
-    _STATE = ("_position", "_quaternion", "_velocity", "_omega_body", "_omega", "_active", "_exit_time",
+    _STATE = ("_position", "_quaternion", "_velocity", "_omega_body", "_omega", "_active", "_exit_time", "_entry_time",
               "_body_force", "_body_torque", "_wall_shear", "_wall_force", "_wall_touch", "_reference", "_image",
               "_external_force", "_external_torque", "_all_position")
 
