@@ -162,15 +162,33 @@ def overrides(args: argparse.Namespace) -> list[str]:
     )
 
 
+def feed_overrides(args: argparse.Namespace) -> list[str]:
+    """``--mode feed``: the shipped flume (``cases/gravel_flume.toml``: its settled bed, wall-function
+    side walls) at ``--cell``, sloped, with a gravel feed of ``--feed`` kg/s of every class at the inlet."""
+    return [
+        f"domain.cell_size={args.cell}",
+        f"domain.slope={args.slope}",
+        f'boundaries.x_min={{type="inflow", velocity={args.velocity}, depth={args.inflow_depth}}}',
+        f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
+        f"grains.feed={{rate={args.feed}}}",
+        f"time.end={args.time}",
+        f"output.interval={args.interval}",
+        "output.vtk=false",
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--mode",
-        choices=("lid", "surface", "inflow"),
+        choices=("lid", "surface", "inflow", "feed"),
         default="surface",
         help="lid: periodic, sloped, free-slip lid; surface: periodic, sloped, free surface; "
-        "inflow: the shipped inflow/outflow flume (horizontal, no feed)",
+        "inflow: the shipped inflow/outflow flume (horizontal, no feed); feed: the shipped flume (settled bed, "
+        "inflow/outflow) sloped, with a gravel feed at the inlet (--feed kg/s)",
     )
+    p.add_argument("--feed", type=float, default=2.0, help="gravel feed (kg/s, all classes by mass), mode feed")
+    p.add_argument("--inflow-depth", type=float, default=0.2, help="inflow depth (m), mode feed")
     p.add_argument("--depth", type=float, default=0.27, help="initial water depth (m), mode surface")
     p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
     p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
@@ -194,14 +212,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
     args = p.parse_args(argv)
 
-    sets = overrides(args)
+    sets = feed_overrides(args) if args.mode == "feed" else overrides(args)
     wall = None
     if not args.reuse:
-        from coupler.case import loads_case
+        from coupler.case import load_case, loads_case
         from coupler.runner import run_case
 
-        case = loads_case(BASE_TOML, source="benchmarks/flume_bedload.py:BASE_TOML", overrides=sets)
-        print("case: BASE_TOML --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
+        if args.mode == "feed":
+            case = load_case(ROOT / "cases" / "gravel_flume.toml", sets)
+            print("case: cases/gravel_flume.toml --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
+        else:
+            case = loads_case(BASE_TOML, source="benchmarks/flume_bedload.py:BASE_TOML", overrides=sets)
+            print("case: BASE_TOML --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
         t0 = time.perf_counter()
         run_case(case, args.out, force=True)
         wall = time.perf_counter() - t0
@@ -235,6 +257,11 @@ def main(argv: list[str] | None = None) -> int:
         wp = float(bedload.wong_parker(theta))
         mpm = float(bedload.meyer_peter_muller(theta))
         n_exit = int(np.sum(np.isfinite(run.body("exit_time"))))
+        if args.mode == "feed":
+            x_all = run.body("position")[frames][:, :, 0]
+            fed_in = np.sum(x_all > lower_x(run), axis=1)
+            print(f"grains in the box (fed ones included) per frame of the window: {fed_in.min()}..{fed_in.max()}; "
+                  f"fed {args.feed:g} kg/s = {args.feed / (rho_s * 0.3):.4g} m2/s of grain volume per width")
         speed = np.linalg.norm(run.body("velocity")[frames], axis=2)
         print(
             f"simulated {t_end:.3g} s, wall {wall:.1f} s, cost {wall / t_end:.1f} wall s per simulated s; "
@@ -244,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
             f"window {args.spinup:g}-{float(run.time[frames[-1]]):.3g} s ({len(frames)} frames); "
             f"grid {args.cell} m, flume {args.length} x 0.3 m ({args.mode}), "
             f"slope {0 if args.mode == 'inflow' else args.slope}"
+            + (f", feed {args.feed:g} kg/s" if args.mode == "feed" else "")
         )
         print(
             f"D_m {d_m * 1e3:.1f} mm, s {s:.3f}, depth h {info['depth_m']:.4f} m (surface: {info['surface_source']}), "
@@ -272,6 +300,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"theta={theta:.4f} q*={q_star:.4g} q*_WP={wp:.4g}")
     print(f"RESULT bedload_over_wong_parker={ratio:.4f}")
     return 0
+
+
+def lower_x(run: object) -> float:
+    """The upstream end of the box (m): fed grains wait upstream of it until their entry time."""
+    return float(run.domain_bounds[0][0])
 
 
 if __name__ == "__main__":

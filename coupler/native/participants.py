@@ -388,6 +388,9 @@ class NativeDem(DemParticipant):
         if self._contacts:
             out.update(fixed_spheres=int(m.n_fixed), t_c_s=m.contact_duration(), kinetic_energy_J=m.kinetic_energy(),
                        potential_energy_J=m.potential_energy(), rebuilds=int(m.rebuilds))
+            if m.feed is not None:
+                out.update(fed_grains=int(np.sum(np.isfinite(m.entry_time)) - (m.n_bodies - m.feed.count)),
+                           fed_mass_kg=m.fed_mass())
         return out
 
     def get_state(self) -> dict[str, Any]:
