@@ -3,12 +3,12 @@
 A flume run by a sediment feeder gets grains at a constant mass rate ``R`` (kg/s), shared among
 the fed classes by their mass fractions ``w_c`` (the ``fraction`` of each ``[[grains.classes]]``
 entry, on a mass basis, renormalised over the fed classes). Each class keeps its own clock: its
-``j``-th grain (mass ``m_c``) is due at
+``j``-th grain (mass ``m_c``) is due when the middle of its mass is,
 
-    t_{c,j} = start + j m_c / (w_c R),                                              j = 0, 1, ...
+    t_{c,j} = start + (j + 1/2) m_c / (w_c R),                                      j = 0, 1, ...
 
-so that by a time ``t`` the class has received ``w_c R (t - start)`` to within one of its grains,
-and all classes together ``R (t - start)`` to within one grain of each class. The schedule to
+so that by a time ``t`` the class has received ``w_c R (t - start)`` to within half of one of its
+grains, and all classes together ``R (t - start)`` to within half a grain of each class. The schedule to
 ``time.end`` is known before the run: its grains are appended to the initial ones
 (:func:`coupler.placement.initial_bodies`), parked outside the box upstream (``PARK_OFFSET``) and
 inactive (no motion, no contacts, no solid fraction) until they are due. A due grain enters at a
@@ -136,7 +136,7 @@ def feed_schedule(case: Any, masses: npt.ArrayLike, bounding: npt.ArrayLike) -> 
                 f"a grain of class {names[k]} (bounding diameter {2.0 * bounding[k]:.4g} m)"
             )
     span = case.time.end - feed.start
-    expected = sum(math.floor(span * share[i] * feed.rate / masses[k]) + 1 for i, k in enumerate(fed))
+    expected = sum(math.floor(span * share[i] * feed.rate / masses[k] + 0.5) for i, k in enumerate(fed))
     if expected > MAX_FED_GRAINS:
         raise CaseError(
             f"{src}: grains.feed.rate: {feed.rate:g} kg/s over {span:g} s feeds {expected} grains, above the "
@@ -145,8 +145,8 @@ def feed_schedule(case: Any, masses: npt.ArrayLike, bounding: npt.ArrayLike) -> 
     times, classes = [], []
     for i, k in enumerate(fed):
         period = masses[k] / (share[i] * feed.rate)
-        n = math.floor(span / period * (1.0 + 1e-12)) + 1 if span >= 0 else 0
-        times.append(feed.start + period * np.arange(n))
+        n = max(0, math.floor(span / period * (1.0 + 1e-12) + 0.5))
+        times.append(feed.start + period * (np.arange(n) + 0.5))
         classes.append(np.full(n, k, dtype=np.int64))
     t = np.concatenate(times) if times else np.zeros(0)
     c = np.concatenate(classes) if classes else np.zeros(0, np.int64)

@@ -260,7 +260,13 @@ class CoupledStep:
             self.dem_participant.write("fluid_torque", self.fluid_torque)
             self.dem_participant.advance(dt)
             t3 = clock()
+            was_active = self.active
             self._read_bodies()
+            entered = self.active & ~was_active
+            if entered.any():
+                # a fed grain (grains.feed) enters with its velocity: no added-mass kick from its jump from rest
+                self._previous[0][entered] = self.velocity[entered]
+                self._previous[1][entered] = self.omega[entered]
             t4 = clock()
             self.map.update(self.sphere_position, self.active)
             t5 = clock()

@@ -54,9 +54,11 @@ vtk = false
 
 
 def test_fed_mass_follows_the_set_rate_per_class(tmp_path):
-    """A DEM-only run: per class, the mass that has entered by each frame is w_c R t to within one
-    of its grains (the feed's discreteness) plus what one DEM call of the run may hold back."""
+    """A DEM-only run: per class, the mass that has entered by each frame is w_c R t to within half
+    of one of its grains (the feed's discreteness) plus one DEM step of the rate (an entry waits for
+    the next DEM step)."""
     case = loads_case(BOX, source="feed_box.toml")
+    h = DemModel.from_case(case).case_time_step(case)
     run_case(case, tmp_path / "run")
     with ResultsReader(tmp_path / "run" / "results.h5") as r:
         x = r.bodies("position")[..., 0]
@@ -74,11 +76,12 @@ def test_fed_mass_follows_the_set_rate_per_class(tmp_path):
             got = float(mass[inside & (cls == c)].sum())
             gap = got - w * RATE * t
             worst = max(worst, abs(gap) / m_c)
-            assert -m_c - 1e-12 <= gap <= m_c + 1e-12, (t, c, got)
+            bound = 0.5 * m_c + w * RATE * h
+            assert -bound - 1e-12 <= gap <= bound + 1e-12, (t, c, got)
         assert not np.any(fed & (x[f] > case.domain.lower[0]) & (cls == 2))  # D90 is not fed
     total = float(mass[fed & (x[-1] > case.domain.lower[0])].sum())
     print(f"fed {total:.3f} kg in {times[-1]:.2f} s at {RATE} kg/s; worst class gap {worst:.2f} grains")
-    assert total / times[-1] == pytest.approx(RATE, abs=float(mass[cls == 1][0]) / times[-1])
+    assert total / times[-1] == pytest.approx(RATE, abs=0.5 * float(mass[cls == 0][0] + mass[cls == 1][0]) / times[-1])
 
 
 def test_fed_grains_enter_without_overlap():
@@ -105,7 +108,7 @@ def test_fed_grains_enter_without_overlap():
             assert np.all(centres[mine] - radii[mine][:, None] >= np.asarray(case.domain.lower) - 1e-12)
             assert np.all(centres[mine] + radii[mine][:, None] <= np.asarray(case.domain.upper) + 1e-12)
         entered += len(new)
-        model.step(dt, 200)
+        model._step(dt, 200)  # the kernel alone: the entries are the ones checked above
     print(f"{entered} grains entered")
     assert entered >= 10
 

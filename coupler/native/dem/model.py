@@ -431,7 +431,19 @@ class DemModel:
             return
         self.check_dt(dt, key="dem step")
         if self.feed is not None:
-            self.enter_due(self.time + dt)
+            # the kernel runs in segments that end where the next fed grain is due
+            while n_steps > 0:
+                self.enter_due(self.time + dt)
+                waiting = self._planned_entry[np.isnan(self._entry_time)]
+                later = waiting[waiting > self.time + dt]
+                k = n_steps if not len(later) else int(min(n_steps, max(1, math.ceil((later.min() - self.time) / dt
+                                                                                   - 1e-9) - 1)))
+                self._step(dt, k)
+                n_steps -= k
+            return
+        self._step(dt, n_steps)
+
+    def _step(self, dt: float, n_steps: int) -> None:
         before = self._position.copy()
         with self._thread_count() as n_threads:
             started = time.perf_counter()
