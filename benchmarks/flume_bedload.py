@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--mode",
         choices=("lid", "surface", "inflow", "feed"),
-        default="surface",
+        default="feed",
         help="lid: periodic, sloped, free-slip lid; surface: periodic, sloped, free surface; "
         "inflow: the shipped inflow/outflow flume (horizontal, no feed); feed: the shipped flume (settled bed, "
         "inflow/outflow) sloped, with a gravel feed at the inlet (--feed kg/s)",
@@ -190,27 +190,34 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--feed", type=float, default=2.0, help="gravel feed (kg/s, all classes by mass), mode feed")
     p.add_argument("--inflow-depth", type=float, default=0.2, help="inflow depth (m), mode feed")
     p.add_argument("--depth", type=float, default=0.27, help="initial water depth (m), mode surface")
-    p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
+    p.add_argument("--cell", type=float, default=None, help="fluid cell (m; feed 0.02, else 0.03)")
     p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
     p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
-    p.add_argument("--slope", type=float, default=0.07, help="bed slope S = tan b")
+    p.add_argument("--slope", type=float, default=None, help="bed slope S = tan b (feed 0.1, else 0.07)")
     p.add_argument("--packing", type=float, default=0.09, help="grains.packing_height (m)")
-    p.add_argument("--velocity", type=float, default=2.0, help="initial water velocity (m/s)")
+    p.add_argument("--velocity", type=float, default=None, help="initial (feed: inflow) velocity (m/s; feed 4, else 2)")
     p.add_argument("--stiffness", type=float, default=2.0e4, help="contact.normal_stiffness (N/m)")
-    p.add_argument("--time", type=float, default=2.0, help="simulated time (s); longer runs blew up (see above)")
+    p.add_argument("--time", type=float, default=None, help="simulated time (s; feed 3, else 2)")
     p.add_argument("--cfl", type=float, default=0.4, help="time.cfl")
     p.add_argument("--spinup", type=float, default=1.0, help="start of the averaging window (s)")
     p.add_argument(
         "--window-end",
         type=float,
-        default=1.95,
-        help="end of the averaging window (s): the frame at 2.0 s already holds the start of the blow-up "
-        "(pressure +-4e5 Pa, grain fluid forces 10x)",
+        default=None,
+        help="end of the averaging window (s; feed: the end, else 1.95: the frame at 2.0 s of the periodic layouts "
+        "already holds the start of their blow-up, pressure +-4e5 Pa, grain fluid forces 10x)",
     )
     p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
     p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
     args = p.parse_args(argv)
+    feed = args.mode == "feed"
+    for key, feed_value, other in (("cell", 0.02, 0.03), ("slope", 0.1, 0.07), ("velocity", 4.0, 2.0),
+                                   ("time", 3.0, 2.0)):
+        if getattr(args, key) is None:
+            setattr(args, key, feed_value if feed else other)
+    if args.window_end is None:
+        args.window_end = args.time if feed else 1.95
 
     sets = feed_overrides(args) if args.mode == "feed" else overrides(args)
     wall = None

@@ -5,14 +5,15 @@ For each x column of a fluid snapshot (the y direction averaged):
 - the water surface ``eta = z_lower + sum_z alpha_water dz`` (the pores of the bed counted as water:
   the column's water volume per unit area, :func:`coupler.analysis.bed_stress.water_surface`);
 - the bed top ``z_b``: the top face of the highest cell whose y-mean solid fraction exceeds
-  ``solid_threshold`` (0.3 by default: a cell mostly inside grains);
+  ``solid_threshold`` (0.3 by default: a cell mostly inside grains) and that is joined to the floor
+  by such cells with gaps of at most ``max_gap`` cells (2 by default): a grain carried up into the
+  water, more than ``max_gap`` cells above the bed, is not the bed;
 - the depth ``h = eta - z_b`` and the mean streamwise speed ``U`` of the water cells above the bed
   (``alpha_water > 1/2`` and solid fraction below the threshold);
 - ``Fr = U / sqrt(g_n h)`` with ``g_n`` the gravity normal to the bed (``g cos t`` on a slope).
 
-The flow over the bed is supercritical where ``Fr > 1``. A grain lifted high into the water marks
-its cells as bed, so a column with such a grain reads a thin depth there; the minimum over x is
-the number to watch.
+The flow over the bed is supercritical where ``Fr > 1``; the minimum over x is the number to watch
+(a grain lifted into the water less than ``max_gap`` cells above the bed still counts as bed there).
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ def froude_profile(
     z_lower: float,
     g_normal: float,
     solid_threshold: float = 0.3,
+    max_gap: int = 2,
 ) -> FroudeProfile:
     """The profile of one snapshot: ``alpha_water`` (nx, ny, nz), ``velocity`` (nx, ny, nz, 3) cell-centred."""
     alpha = np.asarray(alpha_water, dtype=np.float64)
@@ -60,8 +62,10 @@ def froude_profile(
     bed = np.full(len(x), z_lower)
     for i in range(len(x)):
         inside = np.flatnonzero(column[i] > solid_threshold)
-        if inside.size:
-            bed[i] = z[inside.max()] + 0.5 * dz
+        if inside.size and inside[0] <= max_gap:
+            jumps = np.flatnonzero(np.diff(inside) > max_gap + 1)  # a run of more than max_gap empty cells
+            top = inside[jumps[0]] if jumps.size else inside[-1]
+            bed[i] = z[top] + 0.5 * dz
     wet = (alpha > 0.5) & (solid < solid_threshold) & (z[None, None, :] >= bed[:, None, None])
     count = wet.sum(axis=(1, 2))
     speed = np.where(count > 0, np.where(wet, u, 0.0).sum(axis=(1, 2)) / np.maximum(count, 1), 0.0)

@@ -23,3 +23,16 @@ def test_a_uniform_stream_over_a_solid_layer_gives_its_froude_number() -> None:
     assert np.allclose(p.eta, 0.25) and np.allclose(p.bed, 0.05) and np.allclose(p.h, 0.2)
     assert np.allclose(p.U, 2.0)
     assert p.froude == pytest.approx(np.full(nx, 2.0 / math.sqrt(9.81 * 0.2)), rel=1e-12)
+
+
+def test_a_grain_carried_up_into_the_water_is_not_the_bed() -> None:
+    nx, ny, nz, dz = 2, 3, 30, 0.01
+    z = (np.arange(nz) + 0.5) * dz
+    alpha = (z < 0.25).astype(float)[None, None, :].repeat(nx, 0).repeat(ny, 1)
+    solid = (z < 0.05).astype(float)[None, None, :].repeat(nx, 0).repeat(ny, 1)
+    solid[0, :, 15:18] = 1.0  # a grain at z = 0.15-0.18 m, 10 cells above the bed
+    solid[1, :, 6:8] = 1.0  # a grain resting on the bed (one empty cell between): part of the bed
+    velocity = np.zeros((nx, ny, nz, 3))
+    velocity[..., 0] = 2.0
+    p = froude_profile(np.arange(nx) * 0.1, z, alpha, velocity, solid, z_lower=0.0, g_normal=9.81)
+    assert p.bed == pytest.approx([0.05, 0.08], abs=1e-12)
