@@ -150,6 +150,7 @@ def render_frame(run_dir: str | Path, png: str | Path | None = None, frame: int 
             surface = (x, y, z, alpha)
     templates = grain_templates(case)
     inside = ~(np.isfinite(exit_time) & (exit_time <= t))
+    inside &= pos[:, 0] >= case.domain.lower[0]  # fed grains wait upstream of the box (grains.feed)
     centres, radii, speed = [], [], []
     for b in np.flatnonzero(inside):
         spheres = templates[int(cls[b])].grain.spheres_body
