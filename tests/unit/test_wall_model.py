@@ -93,3 +93,32 @@ def test_wall_function_wall_brakes_the_first_cell_by_the_log_law_stress() -> Non
     ratio = float(-fu_resolved[:, -1, :].mean()) * h / hi**2
     print(f"resolved no-slip wall: {ratio:.1f} times the log-law stress")
     assert ratio > 5.0
+
+
+@pytest.mark.parametrize(("override", "needle"), [
+    ('boundaries.y_max={type="free_slip",wall_function=true}', "wall_function and roughness apply to a no_slip wall"),
+    ('boundaries.y_max={type="no_slip",roughness=0.01}', "roughness needs wall_function = true"),
+])
+def test_bad_wall_functions_are_refused_in_one_line(override: str, needle: str) -> None:
+    from coupler.case import load_case
+    from coupler.errors import CaseError
+
+    with pytest.raises(CaseError) as err:
+        load_case("cases/gravel_flume.toml", [override])
+    assert "gravel_flume.toml" in str(err.value) and needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_openfoam_wall_functions_need_the_les() -> None:
+    from coupler.case import load_case
+    from coupler.errors import CaseError
+    from coupler.foam.case_writer import BoxGrid, _boundary_conditions, bed_cells, check_foam_case
+
+    case = load_case("cases/gravel_flume.toml", ['coupling.backend="external"', "domain.cell_size=0.02",
+                                                 'boundaries.y_max={type="no_slip",wall_function=true,roughness=0.002}'])
+    check_foam_case(case)
+    grid = BoxGrid.from_domain(case.domain)
+    nut = _boundary_conditions(case, grid, "interFoam", bed_cells(case, grid))["nut"]
+    assert nut["y_min"] == {"type": "nutUSpaldingWallFunction", "value": 0.0}
+    assert nut["y_max"]["type"] == "nutURoughWallFunction" and nut["y_max"]["roughnessHeight"] == 0.002
+    with pytest.raises(CaseError, match=r"boundaries\.y_min\.wall_function: OpenFOAM's wall functions act through nut"):
+        check_foam_case(case.with_overrides(['turbulence.model="none"']))
