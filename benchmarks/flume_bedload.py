@@ -265,10 +265,18 @@ def main(argv: list[str] | None = None) -> int:
         mpm = float(bedload.meyer_peter_muller(theta))
         n_exit = int(np.sum(np.isfinite(run.body("exit_time"))))
         if args.mode == "feed":
-            x_all = run.body("position")[frames][:, :, 0]
-            fed_in = np.sum(x_all > lower_x(run), axis=1)
-            print(f"grains in the box (fed ones included) per frame of the window: {fed_in.min()}..{fed_in.max()}; "
-                  f"fed {args.feed:g} kg/s = {args.feed / (rho_s * 0.3):.4g} m2/s of grain volume per width")
+            lo_b, hi_b = run.domain_bounds
+            exit_t = run.body("exit_time")
+            print(f"fed {args.feed:g} kg/s = {args.feed / (rho_s * 0.3):.4g} m2/s of grain volume per width")
+            print("| t (s) | grains in the box | q_s through mid-length over the last 0.5 s (m2/s) |")
+            print("|---|---|---|")
+            for t_b in np.arange(0.5, t_end + 1e-9, 0.5):
+                k = int(np.argmin(np.abs(run.time - t_b)))
+                x_k = run.body("position")[k][:, 0]
+                gone = np.isfinite(exit_t) & (exit_t <= run.time[k])
+                inside = int(np.sum((x_k >= lo_b[0]) & (x_k <= hi_b[0]) & ~gone))
+                part = bedload.bedload_of_run(run, Window(t_b - 0.5, t_b), section_x=0.5 * args.length)
+                print(f"| {run.time[k]:.2f} | {inside} | {part.section_total:.4g} |")
         speed = np.linalg.norm(run.body("velocity")[frames], axis=2)
         print(
             f"simulated {t_end:.3g} s, wall {wall:.1f} s, cost {wall / t_end:.1f} wall s per simulated s; "
