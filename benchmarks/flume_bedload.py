@@ -1,5 +1,11 @@
 """Steady bedload of the native gravel flume against Wong & Parker (2006).
 
+Default layout (``--mode feed``, session 4): the shipped flume, ``cases/gravel_flume.toml`` (its settled
+bed, wall-function side walls), at 0.02 m cells, slope 0.1, inflow 4 m/s x 0.2 m and a gravel feed of
+``--feed`` kg/s (all classes by mass) at the inlet, 3 s; window 1-3 s. Measured: the bed washes out
+(232 of 241 bodies leave), the transport is set by the supply (README, "Bedload benchmark").
+The older layouts (periodic, no feed) follow.
+
 The gravel flume (``BASE_TOML`` below: ``cases/gravel_flume.toml`` as it was before it took a
 pre-poured bed, the five thesis classes, 40-120 mm, mass fractions 0.2 each, placed at random
 over a fixed rough base) made **periodic in x** with the bed slope as a
