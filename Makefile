@@ -2,9 +2,9 @@
 PYTHON ?= python3
 PIP := $(PYTHON) -m pip
 DEMO_OUT ?= runs/demo
-# `make demo` runs a short coarse window of the gravel flume (0.02 m cells, 0.5 s) and draws it;
+# `make demo` runs a short coarse window of the gravel flume (0.02 m cells, 0.4 s) and draws it;
 # `make demo FULL=1` runs the whole case (0.01 m cells, 2 s).
-DEMO_SET := $(if $(FULL),,--set domain.cell_size=0.02 --set time.end=0.5 --set output.interval=0.05)
+DEMO_SET := $(if $(FULL),,--set domain.cell_size=0.02 --set time.end=0.4 --set output.interval=0.05)
 
 .PHONY: install setup demo test test-fast bench lint
 
