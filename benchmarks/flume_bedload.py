@@ -1,5 +1,11 @@
 """Steady bedload of the native gravel flume against Wong & Parker (2006).
 
+Default layout (``--mode feed``, session 4): the shipped flume, ``cases/gravel_flume.toml`` (its settled
+bed, wall-function side walls), at 0.02 m cells, slope 0.1, inflow 4 m/s x 0.2 m and a gravel feed of
+``--feed`` kg/s (all classes by mass) at the inlet, 3 s; window 1-3 s. Measured: the bed washes out
+(232 of 241 bodies leave), the transport is set by the supply (README, "Bedload benchmark").
+The older layouts (periodic, no feed) follow.
+
 The gravel flume (``BASE_TOML`` below: ``cases/gravel_flume.toml`` as it was before it took a
 pre-poured bed, the five thesis classes, 40-120 mm, mass fractions 0.2 each, placed at random
 over a fixed rough base) made **periodic in x** with the bed slope as a
@@ -162,46 +168,75 @@ def overrides(args: argparse.Namespace) -> list[str]:
     )
 
 
+def feed_overrides(args: argparse.Namespace) -> list[str]:
+    """``--mode feed``: the shipped flume (``cases/gravel_flume.toml``: its settled bed, wall-function
+    side walls) at ``--cell``, sloped, with a gravel feed of ``--feed`` kg/s of every class at the inlet."""
+    return [
+        f"domain.cell_size={args.cell}",
+        f"domain.slope={args.slope}",
+        f'boundaries.x_min={{type="inflow", velocity={args.velocity}, depth={args.inflow_depth}}}',
+        f"fluid.initial_velocity=[{args.velocity}, 0.0, 0.0]",
+        f"grains.feed={{rate={args.feed}}}",
+        f"time.end={args.time}",
+        f"output.interval={args.interval}",
+        "output.vtk=false",
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--mode",
-        choices=("lid", "surface", "inflow"),
-        default="surface",
+        choices=("lid", "surface", "inflow", "feed"),
+        default="feed",
         help="lid: periodic, sloped, free-slip lid; surface: periodic, sloped, free surface; "
-        "inflow: the shipped inflow/outflow flume (horizontal, no feed)",
+        "inflow: the shipped inflow/outflow flume (horizontal, no feed); feed: the shipped flume (settled bed, "
+        "inflow/outflow) sloped, with a gravel feed at the inlet (--feed kg/s)",
     )
+    p.add_argument("--feed", type=float, default=2.0, help="gravel feed (kg/s, all classes by mass), mode feed")
+    p.add_argument("--inflow-depth", type=float, default=0.2, help="inflow depth (m), mode feed")
     p.add_argument("--depth", type=float, default=0.27, help="initial water depth (m), mode surface")
-    p.add_argument("--cell", type=float, default=0.03, help="fluid cell (m); the shipped case has 0.01")
+    p.add_argument("--cell", type=float, default=None, help="fluid cell (m; feed 0.02, else 0.03)")
     p.add_argument("--length", type=float, default=1.2, help="flume length (m), periodic")
     p.add_argument("--height", type=float, default=0.66, help="box height (m): room to place the grains at random")
-    p.add_argument("--slope", type=float, default=0.07, help="bed slope S = tan b")
+    p.add_argument("--slope", type=float, default=None, help="bed slope S = tan b (feed 0.1, else 0.07)")
     p.add_argument("--packing", type=float, default=0.09, help="grains.packing_height (m)")
-    p.add_argument("--velocity", type=float, default=2.0, help="initial water velocity (m/s)")
+    p.add_argument("--velocity", type=float, default=None, help="initial (feed: inflow) velocity (m/s; feed 4, else 2)")
     p.add_argument("--stiffness", type=float, default=2.0e4, help="contact.normal_stiffness (N/m)")
-    p.add_argument("--time", type=float, default=2.0, help="simulated time (s); longer runs blew up (see above)")
+    p.add_argument("--time", type=float, default=None, help="simulated time (s; feed 3, else 2)")
     p.add_argument("--cfl", type=float, default=0.4, help="time.cfl")
     p.add_argument("--spinup", type=float, default=1.0, help="start of the averaging window (s)")
     p.add_argument(
         "--window-end",
         type=float,
-        default=1.95,
-        help="end of the averaging window (s): the frame at 2.0 s already holds the start of the blow-up "
-        "(pressure +-4e5 Pa, grain fluid forces 10x)",
+        default=None,
+        help="end of the averaging window (s; feed: the end, else 1.95: the frame at 2.0 s of the periodic layouts "
+        "already holds the start of their blow-up, pressure +-4e5 Pa, grain fluid forces 10x)",
     )
     p.add_argument("--interval", type=float, default=0.05, help="output interval (s)")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
     p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
     args = p.parse_args(argv)
+    feed = args.mode == "feed"
+    for key, feed_value, other in (("cell", 0.02, 0.03), ("slope", 0.1, 0.07), ("velocity", 4.0, 2.0),
+                                   ("time", 3.0, 2.0)):
+        if getattr(args, key) is None:
+            setattr(args, key, feed_value if feed else other)
+    if args.window_end is None:
+        args.window_end = args.time if feed else 1.95
 
-    sets = overrides(args)
+    sets = feed_overrides(args) if args.mode == "feed" else overrides(args)
     wall = None
     if not args.reuse:
-        from coupler.case import loads_case
+        from coupler.case import load_case, loads_case
         from coupler.runner import run_case
 
-        case = loads_case(BASE_TOML, source="benchmarks/flume_bedload.py:BASE_TOML", overrides=sets)
-        print("case: BASE_TOML --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
+        if args.mode == "feed":
+            case = load_case(ROOT / "cases" / "gravel_flume.toml", sets)
+            print("case: cases/gravel_flume.toml --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
+        else:
+            case = loads_case(BASE_TOML, source="benchmarks/flume_bedload.py:BASE_TOML", overrides=sets)
+            print("case: BASE_TOML --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
         t0 = time.perf_counter()
         run_case(case, args.out, force=True)
         wall = time.perf_counter() - t0
@@ -235,6 +270,19 @@ def main(argv: list[str] | None = None) -> int:
         wp = float(bedload.wong_parker(theta))
         mpm = float(bedload.meyer_peter_muller(theta))
         n_exit = int(np.sum(np.isfinite(run.body("exit_time"))))
+        if args.mode == "feed":
+            lo_b, hi_b = run.domain_bounds
+            exit_t = run.body("exit_time")
+            print(f"fed {args.feed:g} kg/s = {args.feed / (rho_s * 0.3):.4g} m2/s of grain volume per width")
+            print("| t (s) | grains in the box | q_s through mid-length over the last 0.5 s (m2/s) |")
+            print("|---|---|---|")
+            for t_b in np.arange(0.5, t_end + 1e-9, 0.5):
+                k = int(np.argmin(np.abs(run.time - t_b)))
+                x_k = run.body("position")[k][:, 0]
+                gone = np.isfinite(exit_t) & (exit_t <= run.time[k])
+                inside = int(np.sum((x_k >= lo_b[0]) & (x_k <= hi_b[0]) & ~gone))
+                part = bedload.bedload_of_run(run, Window(t_b - 0.5, t_b), section_x=0.5 * args.length)
+                print(f"| {run.time[k]:.2f} | {inside} | {part.section_total:.4g} |")
         speed = np.linalg.norm(run.body("velocity")[frames], axis=2)
         print(
             f"simulated {t_end:.3g} s, wall {wall:.1f} s, cost {wall / t_end:.1f} wall s per simulated s; "
@@ -244,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
             f"window {args.spinup:g}-{float(run.time[frames[-1]]):.3g} s ({len(frames)} frames); "
             f"grid {args.cell} m, flume {args.length} x 0.3 m ({args.mode}), "
             f"slope {0 if args.mode == 'inflow' else args.slope}"
+            + (f", feed {args.feed:g} kg/s" if args.mode == "feed" else "")
         )
         print(
             f"D_m {d_m * 1e3:.1f} mm, s {s:.3f}, depth h {info['depth_m']:.4f} m (surface: {info['surface_source']}), "
@@ -272,6 +321,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"theta={theta:.4f} q*={q_star:.4g} q*_WP={wp:.4g}")
     print(f"RESULT bedload_over_wong_parker={ratio:.4f}")
     return 0
+
+
+def lower_x(run: object) -> float:
+    """The upstream end of the box (m): fed grains wait upstream of it until their entry time."""
+    return float(run.domain_bounds[0][0])
 
 
 if __name__ == "__main__":

@@ -199,7 +199,7 @@ class CoupledStep:
         self.omega = np.asarray(dem.read("omega"), dtype=np.float64)
         self.quaternion = np.asarray(dem.read("quaternion"), dtype=np.float64)
         self.sphere_position = np.asarray(dem.read("sphere_position"), dtype=np.float64)
-        self.active = ~np.isfinite(np.asarray(dem.read("exit_time"), dtype=np.float64))
+        self.active = np.asarray(dem.read("active"), dtype=bool)
 
     def _write_solid(self) -> None:
         for name, values in self.map.fluid_fields(self.position, self.velocity, self.omega).items():
@@ -260,7 +260,13 @@ class CoupledStep:
             self.dem_participant.write("fluid_torque", self.fluid_torque)
             self.dem_participant.advance(dt)
             t3 = clock()
+            was_active = self.active
             self._read_bodies()
+            entered = self.active & ~was_active
+            if entered.any():
+                # a fed grain (grains.feed) enters with its velocity: no added-mass kick from its jump from rest
+                self._previous[0][entered] = self.velocity[entered]
+                self._previous[1][entered] = self.omega[entered]
             t4 = clock()
             self.map.update(self.sphere_position, self.active)
             t5 = clock()
