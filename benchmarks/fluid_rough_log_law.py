@@ -95,6 +95,8 @@ def main() -> None:
     parser.add_argument("--end", type=float, default=16.0, help="simulated time (s)")
     parser.add_argument("--window", type=float, default=6.0, help="averaging window at the end (s)")
     parser.add_argument("--interval", type=float, default=0.25, help="snapshot interval (s)")
+    parser.add_argument("--u0", type=float, default=None,
+                        help="initial bulk velocity (m/s); default: the law's bulk velocity for k_s = D")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: a temporary one)")
     args = parser.parse_args()
 
@@ -104,7 +106,7 @@ def main() -> None:
     a = args.u_star**2 / (depth - 0.3 * d)
     # start near the law's bulk velocity so that the approach to the steady state is short
     above = depth - d
-    u0 = args.u_star * ((np.log(above / d) - 1.0) / 0.41 + 8.5)
+    u0 = args.u_star * ((np.log(above / d) - 1.0) / 0.41 + 8.5) if args.u0 is None else args.u0
     text = CASE.format(lx=20 * d, ly=10 * d, lz=depth, h=h, a=a, u0=u0, nu=nu, d=d, end=args.end,
                        interval=args.interval)
     case = loads_case(text, source="rough_log_law.toml")
