@@ -49,7 +49,12 @@ from numba import njit, prange
 from .clumps_kernels import BLOCK
 
 __all__ = [
+    "HISTORY",
+    "SUBSTEPS",
     "local_frame",
+    "normal_force",
+    "hertz_pair_motion",
+    "normal_force_step",
     "contact_force",
     "sphere_pair_forces",
     "gather_body_forces",
@@ -76,6 +81,209 @@ def local_frame(nx, ny, nz):  # pragma: no cover - numba
     return -ny * inv, nx * inv, 0.0, -nx * nz * inv, -ny * nz * inv, h
 
 
+#: Columns of a contact's history: the tangential displacement (3, m, global vector) and the
+#: step state of the normal force (:func:`normal_force_step`): the overlap of the previous step
+#: (m, > 0), 0 for a new contact, -1 once the contact has been closed within a step.
+HISTORY = 4
+
+#: RK4 sub-steps per DEM step of the Hertz onset and separation integrals
+#: (:func:`hertz_pair_motion`; 1.5 and 2 steps long).
+SUBSTEPS = 16
+
+
+@njit(cache=True)
+def normal_force(delta, un, m_eff, r_eff, model, kn, damping, e_star):  # pragma: no cover - numba
+    """Instantaneous normal force (N, compression positive) of the Voigt / Hertz law.
+
+    ``k_n delta + c_n u_n``: Hooke ``c_n = 2 zeta sqrt(k_n m*)``; Hertz ``k_n = 4/3 E* sqrt(R* delta)``,
+    ``c_n = damping sqrt(2 E* sqrt(R* delta) m*)`` (A.3.104 plus the dashpot).
+    """
+    if model == 0:
+        return kn * delta + 2.0 * damping * np.sqrt(kn * m_eff) * un
+    sq = np.sqrt(r_eff * delta)
+    return 4.0 / 3.0 * e_star * sq * delta + damping * np.sqrt(2.0 * e_star * sq * m_eff) * un
+
+
+@njit(cache=True)
+def hertz_pair_motion(delta, un, duration, n_sub, m_eff, r_eff, damping, e_star):  # pragma: no cover - numba
+    """Normal motion of an isolated Hertz pair, ``m* delta'' = -F(delta, delta')``, by ``n_sub`` RK4 steps.
+
+    From overlap ``delta`` (m) and approach speed ``un`` (m/s) over ``duration`` (s), stopping where
+    a separating pair reaches zero overlap (the crossing interpolated within the sub-step).
+
+    Returns
+    -------
+    tuple (bool, float)
+        ``(closed, speed)``: whether the overlap reached zero, and the approach speed (m/s)
+        there or at the end of ``duration``.
+    """
+    h = duration / n_sub
+    d = delta
+    u = un
+    inv_m = 1.0 / m_eff
+    for _ in range(n_sub):
+        a1 = -normal_force(max(d, 0.0), u, m_eff, r_eff, 1, 0.0, damping, e_star) * inv_m
+        d2 = d + 0.5 * h * u
+        u2 = u + 0.5 * h * a1
+        a2 = -normal_force(max(d2, 0.0), u2, m_eff, r_eff, 1, 0.0, damping, e_star) * inv_m
+        d3 = d + 0.5 * h * u2
+        u3 = u + 0.5 * h * a2
+        a3 = -normal_force(max(d3, 0.0), u3, m_eff, r_eff, 1, 0.0, damping, e_star) * inv_m
+        d4 = d + h * u3
+        u4 = u + h * a3
+        a4 = -normal_force(max(d4, 0.0), u4, m_eff, r_eff, 1, 0.0, damping, e_star) * inv_m
+        d_new = d + h / 6.0 * (u + 2.0 * u2 + 2.0 * u3 + u4)
+        u_new = u + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        if d_new <= 0.0 and u_new < 0.0 and d > 0.0:
+            return True, u + d / (d - d_new) * (u_new - u)
+        d = d_new
+        u = u_new
+    return False, u
+
+
+@njit(cache=True)
+def onset_previous_overlap(delta, un, zw, wd, dt):  # pragma: no cover - numba
+    """Overlap one step before, on the linear spring-dashpot solution that starts at speed ``un``.
+
+    The solution from onset is ``un phi(tau)``, ``phi = exp(-zw tau) sin(wd tau) / wd``; ``sigma`` with
+    ``un phi(sigma) = delta`` (Newton from ``delta / un``, from below since ``phi`` is concave there)
+    places the onset on the step; the return value ``un phi(sigma - dt)`` (negative before onset,
+    the analytic continuation) is what the exact recursion needs as the previous overlap.
+    """
+    sigma = delta / un
+    for _ in range(4):
+        ex = np.exp(-zw * sigma)
+        sn = np.sin(wd * sigma)
+        cs = np.cos(wd * sigma)
+        slope = un * ex * (cs - zw * sn / wd)
+        if slope <= 0.0:
+            break
+        sigma -= (un * ex * sn / wd - delta) / slope
+    t = sigma - dt
+    return un * np.exp(-zw * t) * np.sin(wd * t) / wd
+
+
+@njit(cache=True)
+def exit_speed(delta, previous, zw, wd, dt):  # pragma: no cover - numba
+    """Normal speed (m/s, < 0: separating) at which the linear spring-dashpot solution through
+    ``previous`` (one step before) and ``delta`` (now) reaches zero overlap.
+
+    ``delta(tau) = exp(-zw tau) (C1 cos(wd tau) + C2 sin(wd tau))``, ``C1 = delta``; its first
+    zero ``wd tau_e = atan2(C1, -C2)`` in (0, pi) and the speed there, in closed form.
+    """
+    b = wd * dt
+    c2 = (delta * np.cos(b) - previous * np.exp(-zw * dt)) / np.sin(b)
+    theta = np.arctan2(delta, -c2)
+    return np.exp(-zw * theta / wd) * wd * (c2 * np.cos(theta) - delta * np.sin(theta))
+
+
+@njit(cache=True)
+def normal_force_step(delta, un, history, m_eff, r_eff, dt, model, kn, damping, e_star):  # pragma: no cover
+    """Normal force (N, compression positive) of one step of the explicit scheme; updates ``history[3]``.
+
+    The force of a step is an impulse ``F dt``: velocity Verlet is the leapfrog
+    ``d_{n+1} - 2 d_n + d_{n-1} = -dt^2 F_n / m*`` for the overlap of an isolated pair. The plain
+    law ``k d_n + c u_n`` makes the restitution depend on where the onset falls within a step,
+    because the dashpot force jumps there (error up to 20 % at t_c/20, e = 0.1). Here:
+
+    * **Interior** (exact for the linear spring-dashpot at any step): the solutions of
+      ``m* d'' + c d' + k d = 0`` obey ``d_{n+1} = A d_n + B d_{n-1}``, ``A = 2 exp(-zeta w0 dt)
+      cos(w_d dt)``, ``B = -exp(-2 zeta w0 dt)``, so the force
+      ``F_n = m*/dt^2 [(1 - A - B) d_n + (1 + B)(d_n - d_{n-1})]`` reproduces them exactly
+      (a spring ``k (1 + O(dt^2))`` and a dashpot on the step's mean speed). Hertz: the same
+      with the local tangent stiffness ``S = 2 E* sqrt(R* d)`` and damping ratio ``damping/2``,
+      the elastic part scaled from ``4/3 E* sqrt(R* d) d``.
+    * **Onset** (the previous step had no overlap and the pair approaches, ``d < u_n dt``):
+      Hooke: the previous overlap is taken on the exact solution through ``d_n`` that starts at
+      the approach speed (:func:`onset_previous_overlap`), so the trajectory is a time-shifted
+      exact one; Hertz: the impulse from the onset (``d / u_n`` before now) to half a step after
+      now, integrated along the isolated pair (:func:`hertz_pair_motion`).
+    * **Separation**: the impulse that leaves the pair at its exit speed, and ``history[3] = -1``
+      so that a residual overlap of the next step carries no tension. Hooke: when the recursion
+      puts the next overlap below zero, the exit speed of the solution through ``d_{n-1}, d_n``
+      (:func:`exit_speed`, closed form). Hertz: when the recursion puts the next overlap below
+      half a step of travel, the isolated pair integrated from the mid-step state
+      ``((d_n + d_{n-1}) / 2, (d_n - d_{n-1}) / dt)``; if it closes within two steps.
+
+    ``dt = 0`` (the force of the initial state) or a history without the step column: the plain
+    law. The previous overlap is the one of the previous call: a changed ``dt`` between calls
+    costs one step of dashpot error.
+
+    Parameters
+    ----------
+    delta : float
+        Overlap, m (> 0).
+    un : float
+        Approach speed (m/s, > 0 compressing), the predicted end-of-step one.
+    history : (3,) or (HISTORY,) float64
+        Contact history; ``history[3]`` is the step state (see :data:`HISTORY`), updated.
+    m_eff, r_eff, dt, model, kn, damping, e_star
+        See :func:`contact_force`.
+
+    References
+    ----------
+    The recursion is the exact discrete solution of the damped oscillator (e.g. the
+    "exact" second-order difference scheme, Mickens (1994), Nonstandard Finite Difference
+    Models of Differential Equations, ch. 3); the onset and separation corrections are this
+    module's. Thesis Eq. (A.3.104) for the force law.
+    """
+    if dt <= 0.0 or history.shape[0] < HISTORY:
+        if history.shape[0] >= HISTORY:
+            history[3] = delta
+        return normal_force(delta, un, m_eff, r_eff, model, kn, damping, e_star)
+    previous = history[3]
+    if previous < 0.0 and un <= 0.0:
+        # closed within the last step and still separating: no tension from the residual overlap
+        return max(0.0, normal_force(delta, un, m_eff, r_eff, model, kn, damping, e_star))
+    if model == 0:
+        k_loc = kn
+        zeta = damping
+        spring = kn * delta
+    else:
+        k_loc = 2.0 * e_star * np.sqrt(r_eff * delta)
+        zeta = 0.5 * damping
+        spring = 2.0 / 3.0 * k_loc * delta
+    w0 = np.sqrt(k_loc / m_eff)
+    zw = zeta * w0
+    wd = w0 * np.sqrt(1.0 - zeta * zeta)
+    ea = np.exp(-zw * dt)
+    a = 2.0 * ea * np.cos(wd * dt)
+    b = -ea * ea
+    scale = m_eff / (dt * dt)
+    if previous > 0.0:
+        d_actual = previous
+        d_curve = previous
+    elif un > 0.0 and delta < un * dt:
+        d_actual = delta - un * dt
+        if model != 0:
+            # the impulse from the onset (delta / un ago) to half a step ahead, along the isolated pair
+            history[3] = delta
+            _, u_end = hertz_pair_motion(0.0, un, delta / un + 0.5 * dt, (3 * SUBSTEPS) // 2, m_eff, r_eff,
+                                         damping, e_star)
+            return m_eff * (un - u_end) / dt
+        d_curve = onset_previous_overlap(delta, un, zw, wd, dt)
+    else:
+        # overlap older than a step without a record (initial overlap, re-approach after a close)
+        d_actual = delta - un * dt
+        d_curve = d_actual
+    f = (1.0 - a - b) * scale / k_loc * spring + scale * ((delta - d_actual) + b * (delta - d_curve))
+    mean_speed = (delta - d_actual) / dt
+    d_next = delta + dt * (mean_speed - dt * f / m_eff)
+    if model == 0:
+        if d_next < 0.0:
+            history[3] = -1.0
+            return m_eff / dt * (mean_speed - exit_speed(delta, d_curve, zw, wd, dt))
+    elif mean_speed < 0.0 and d_next < -0.5 * mean_speed * dt:
+        # near the exit: the isolated pair from the mid-step state, up to half a step past the next one
+        closed, u_exit = hertz_pair_motion(0.5 * (delta + d_actual), mean_speed, 2.0 * dt, 2 * SUBSTEPS, m_eff,
+                                           r_eff, damping, e_star)
+        if closed:
+            history[3] = -1.0
+            return m_eff / dt * (mean_speed - u_exit)
+    history[3] = delta
+    return f
+
+
 @njit(cache=True)
 def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
                   model, kn, kt, damping, e_star, g_star, mu, cap=0):  # pragma: no cover - numba
@@ -89,8 +297,10 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
         Overlap, m (> 0).
     ux, uy, uz : float
         Velocity of i's contact point relative to j's, m/s (compression positive along n).
-    shear : (3,) float64
-        Tangential displacement history, m (global vector), updated.
+    shear : (3,) or (HISTORY,) float64
+        Contact history, updated: the tangential displacement, m (global vector), and, with
+        :data:`HISTORY` entries, the step state of the normal force (:func:`normal_force_step`;
+        with 3 entries the normal force is the plain law).
     m_eff : float
         Effective mass, kg.
     r_eff : float
@@ -122,17 +332,12 @@ def contact_force(nx, ny, nz, delta, ux, uy, uz, shear, m_eff, r_eff, dt,
     """
     un = ux * nx + uy * ny + uz * nz
     if model == 0:
-        knn = kn
         ktt = kt
-        cn = 2.0 * damping * np.sqrt(kn * m_eff)
         ct = 2.0 * damping * np.sqrt(kt * m_eff)
     else:
-        sq = np.sqrt(r_eff * delta)
-        knn = 4.0 / 3.0 * e_star * sq
-        ktt = 8.0 * g_star * sq
-        cn = damping * np.sqrt(2.0 * e_star * sq * m_eff)
+        ktt = 8.0 * g_star * np.sqrt(r_eff * delta)
         ct = damping * np.sqrt(ktt * m_eff)
-    f_xi = knn * delta + cn * un  # A.3.104 plus the dashpot
+    f_xi = normal_force_step(delta, un, shear, m_eff, r_eff, dt, model, kn, damping, e_star)  # A.3.104 + dashpot
     ex, ey, ez, zx, zy, zz = local_frame(nx, ny, nz)
     # carry the history into the current tangent plane, keeping its length
     s_eta = shear[0] * ex + shear[1] * ey + shear[2] * ez
@@ -251,8 +456,8 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
         CSR row pointers of the Verlet list (pairs i < j).
     neighbour : (K,) int64
         Partner j of each listed pair.
-    shear : (K, 3) float64, m
-        Tangential history per pair, updated.
+    shear : (K, HISTORY) float64
+        History per pair (tangential displacement, m, and the normal step state), updated.
     pair_force : (K, 3) float64, N
         Output: force on i.
     pair_torque_arm : (K, 8) float64
@@ -289,8 +494,9 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
             if d2 >= rsum * rsum or not alive or d2 == 0.0:
                 in_contact[k] = False
                 for c in range(3):
-                    shear[k, c] = 0.0
                     pair_force[k, c] = 0.0
+                for c in range(shear.shape[1]):
+                    shear[k, c] = 0.0
                 continue
             dist = np.sqrt(d2)
             nx = dx / dist
@@ -361,8 +567,8 @@ def gather_body_forces(body_sphere_start, sphere_position, sphere_radius,
         A point of each wall plane (m) and its unit normal into the domain.
     wall_mu : (W,) float64
         Friction coefficient of each wall.
-    wall_shear : (S, W, 3) float64, m
-        Tangential history of sphere-wall contacts, updated.
+    wall_shear : (S, W, HISTORY) float64
+        History of sphere-wall contacts (as ``shear``), updated.
     wall_force : (S, W, 3) float64, N
         Output: force of each wall on each sphere.
     wall_touch : (S, W) bool
@@ -455,8 +661,9 @@ def body_contact_sum(b_lo, b_hi, body_sphere_start, sphere_position, sphere_radi
                     if wall_touch[s, w]:
                         wall_touch[s, w] = False
                         for c in range(3):
-                            wall_shear[s, w, c] = 0.0
                             wall_force[s, w, c] = 0.0
+                        for c in range(wall_shear.shape[2]):
+                            wall_shear[s, w, c] = 0.0
                     continue
                 wall_touch[s, w] = True
                 a = rs - 0.5 * delta

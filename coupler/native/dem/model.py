@@ -25,6 +25,7 @@ from coupler.errors import CaseError, CouplerError
 from coupler.native.threads import SERIAL_DEM_SPHERES
 
 from . import step_kernels
+from .contact_kernels import HISTORY
 from .walls import Walls, walls_from_case
 
 __all__ = ["Clump", "DemModel", "SORTS", "DT_FRACTION_MAX", "ThreadChooser"]
@@ -254,7 +255,7 @@ class DemModel:
         self.n_cells = np.maximum(1, np.floor(self.box_length / cutoff)).astype(np.int64)
         self.cell_size = self.box_length / self.n_cells
 
-        self._wall_shear = np.zeros((s, len(self.walls.friction), 3))
+        self._wall_shear = np.zeros((s, len(self.walls.friction), HISTORY))
         self._wall_force = np.zeros((s, len(self.walls.friction), 3))
         self._wall_touch = np.zeros((s, len(self.walls.friction)), dtype=np.bool_)
         self._chooser = ThreadChooser(s, threads)
@@ -262,7 +263,7 @@ class DemModel:
             self._rebuild_spheres()
             self._check_inside(overlap_tolerance)
             empty = np.zeros(1, dtype=np.int64)
-            self._lists = self._build_lists(empty, np.zeros(0, np.int64), np.zeros((0, 3)))
+            self._lists = self._build_lists(empty, np.zeros(0, np.int64), np.zeros((0, HISTORY)))
             self._reference = self._all_position[:s].copy()
             self._compute_forces(dt=0.0)
         self._check_overlaps(overlap_tolerance)

@@ -295,7 +295,7 @@ def build_verlet_list(sphere_position, sphere_radius, sphere_body, n_rows, inclu
 
 @njit(cache=True, parallel=True)
 def transfer_history(old_start, old_neighbour, old_shear, new_start, new_neighbour, new_shear):
-    """Copy the tangential history of pairs present in both lists (rows sorted: a merge)."""
+    """Copy the contact history (all columns) of pairs present in both lists (rows sorted: a merge)."""
     for i in prange(new_start.shape[0] - 1):
         p = old_start[i]
         p_end = old_start[i + 1] if i + 1 < old_start.shape[0] else p
@@ -304,10 +304,10 @@ def transfer_history(old_start, old_neighbour, old_shear, new_start, new_neighbo
             while p < p_end and old_neighbour[p] < j:
                 p += 1
             if p < p_end and old_neighbour[p] == j:
-                for c in range(3):
+                for c in range(new_shear.shape[1]):
                     new_shear[k, c] = old_shear[p, c]
             else:
-                for c in range(3):
+                for c in range(new_shear.shape[1]):
                     new_shear[k, c] = 0.0
 
 

@@ -9,9 +9,11 @@ Order of operations of a step (velocity Verlet, kick-drift-kick):
    face get ``exit_time`` and are frozen (no motion, no contacts);
 4. sphere centres rebuilt from the poses (A.3.193-A.3.194);
 5. Verlet list rebuilt if a sphere moved more than half the skin (or a body exited),
-   tangential histories carried over;
+   contact histories (tangential and normal step state) carried over;
 6. contact forces at the new positions, with the end-of-step velocities predicted from
-   the half-step ones and the previous forces (:func:`predict_velocity`);
+   the half-step ones and the previous forces (:func:`predict_velocity`); the normal force
+   is the step impulse of :func:`~coupler.native.dem.contact_kernels.normal_force_step`
+   (exact restitution of the linear spring-dashpot whatever the onset phase);
 7. second half kick with the new forces.
 
 Pure numba (arrays and scalars only).
@@ -67,7 +69,7 @@ def rebuild_lists(sphere_position, sphere_radius, sphere_body, n_moving, active,
     start = cell_starts(keys, order, total)
     row_start, neighbour = build_verlet_list(sphere_position, sphere_radius, sphere_body, n_moving, include,
                                              keys, order, start, n_cells, box_length, periodic, skin)
-    shear = np.zeros((neighbour.shape[0], 3))
+    shear = np.zeros((neighbour.shape[0], old_shear.shape[1]))
     if old_start.shape[0] == row_start.shape[0]:
         transfer_history(old_start, old_neighbour, old_shear, row_start, neighbour, shear)
     reverse_start, reverse_pair = reverse_list(row_start, neighbour, n_all)
