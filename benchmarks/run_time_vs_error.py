@@ -124,16 +124,9 @@ def stability_run(cfl: float, ratio: float, kn: float, end: float, probe: bool) 
     """Run the closed-box scene; returns (verdict, detail)."""
     case = loads_case(BOX.format(rho_s=ratio * 998.2, kn=kn, end=end, cfl=cfl))
     bound = 2.0 * math.sqrt(2.0 * G * 0.12)  # twice the free-fall speed over the box height
-    largest = [0.0]  # the largest grain speed during the run (m/s): a transient blow-up counts
-
-    def track(model: CoupledModel) -> None:
-        velocity = np.asarray(model.bodies.velocity)
-        speed = float(np.linalg.norm(velocity, axis=1).max()) if len(velocity) else 0.0
-        largest[0] = max(largest[0], speed) if math.isfinite(speed) else math.inf
-
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            summary = run_coupled(case, Path(tmp) / "run", progress=False, callback=track)
+            summary = run_coupled(case, Path(tmp) / "run", progress=False)
         except CaseError as exc:
             detail = str(exc).split(": ", 2)[-1]
             if probe:
@@ -142,10 +135,13 @@ def stability_run(cfl: float, ratio: float, kn: float, end: float, probe: bool) 
             return "refused", detail
         except CouplerError as exc:
             return "failed", str(exc)[:80]
-    if not largest[0] <= bound:
-        return "failed", (f"largest grain speed {largest[0]:.3g} m/s > {bound:.3g} m/s "
+    # the loop's own record: the largest grain speed after every coupled step (Simulation._track_speed),
+    # so a transient blow-up that dies down before the end counts
+    largest = float(summary["peak_speed"])
+    if not largest <= bound:
+        return "failed", (f"largest grain speed {largest:.3g} m/s > {bound:.3g} m/s "
                           f"(final {summary['max_speed']:.3g} m/s)")
-    return "bounded", (f"largest grain speed {largest[0]:.3g} m/s (final {summary['max_speed']:.3g}), "
+    return "bounded", (f"largest grain speed {largest:.3g} m/s (final {summary['max_speed']:.3g}), "
                        f"{summary['steps']} steps")
 
 

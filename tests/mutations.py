@@ -65,7 +65,7 @@ class Mutation:
 
 
 DEM_TESTS = ("tests/unit/test_dem_kernels.py", "tests/unit/test_dem_contacts.py", "tests/unit/test_dem_step_rule.py",
-             "tests/validation/test_dem_collision.py")
+             "tests/validation/test_dem_collision.py", "tests/validation/test_dem_restitution_phase.py")
 #: The fast coupled tests; the settling tests (minutes each on two shared cores) are left out:
 #: add "tests/validation/test_coupled_settling.py" for a full check.
 COUPLED_TESTS = ("tests/unit/test_solid_reset.py", "tests/unit/test_solid_force.py",
@@ -92,10 +92,26 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         name="onset-sampled",
         path="coupler/native/dem/contact_kernels.py",
-        old="        if delta_a >= floor and delta_b >= floor:",
-        new="        if True:",
-        tests=("tests/validation/test_dem_collision.py", "tests/unit/test_dem_kernels.py"),
-        why="the law sampled at t also at onset and separation (the force before issue 14 item 5)",
+        old="    if dt <= 0.0 or history.shape[0] < HISTORY:",
+        new="    if True:",
+        tests=("tests/validation/test_dem_restitution_phase.py",),
+        why="the plain law sampled at t, also at onset and separation (the force before issue 14 item 5)",
+    ),
+    Mutation(
+        name="onset-untreated",
+        path="coupler/native/dem/contact_kernels.py",
+        old="    elif un > 0.0 and delta < un * dt:",
+        new="    elif False:",
+        tests=("tests/validation/test_dem_restitution_phase.py",),
+        why="no onset treatment: the step recursion started from the free-flight overlap of the previous step",
+    ),
+    Mutation(
+        name="exit-untreated",
+        path="coupler/native/dem/contact_kernels.py",
+        old="        if d_next < 0.0:",
+        new="        if False:",
+        tests=("tests/validation/test_dem_restitution_phase.py",),
+        why="no separation treatment of the linear spring-dashpot (Hooke)",
     ),
     Mutation(
         name="rolling-torque-half",
