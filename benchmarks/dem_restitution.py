@@ -5,9 +5,10 @@ nu = 0.25), without gravity. The initial gap is swept over one step of approach 
 onset within a step), for e = 0.1 ... 0.9, at dt = t_c/20 (the default) and t_c/50. Reference: the set
 restitution, which is exact for the linear spring-dashpot (e = exp(-pi zeta / sqrt(1 - zeta^2))) and,
 for LIGGGHTS's Hertz dashpot, exact to the ODE of the law within 1e-10 (checked by scipy in
-tests/validation/test_dem_collision.py's Hertz test). Prints the worst and best relative error over the
+tests/validation/test_dem_restitution_phase.py). Prints the worst and best relative error over the
 phases and the cost of the sweep; the last line is ``RESULT dem_restitution_worst_error=<fraction>`` at
-the default step (goal 0.01).
+the default step (goal 0.01; 0.0042 with the step treatment of
+``coupler.native.dem.contact_kernels.normal_force_step``, 0.1994 before it).
 
     python benchmarks/dem_restitution.py
 """

@@ -45,8 +45,7 @@ def _collide(restitution: float, fraction: float, model: str = "hooke"):
 
 @pytest.mark.parametrize("restitution", [0.3, 0.5, 0.9])
 def test_restitution_and_duration_hooke(restitution):
-    # t_c/50: the dashpot force jumps at the onset of contact, an O(dt) error that
-    # depends on where the onset falls in a step (up to 1.5% at t_c/20, see docs/readme/dem.md)
+    # t_c/50; the sweep over onset phases at t_c/20 and t_c/37.9 is test_dem_restitution_phase.py
     e, duration, m = _collide(restitution, fraction=0.02)
     mass = DENSITY * 4 / 3 * math.pi * RADIUS**3
     t_c = contact_duration_hooke(1.0e5, mass / 2, restitution)
@@ -59,6 +58,6 @@ def test_restitution_and_duration_hooke(restitution):
 
 def test_restitution_hertz():
     e, _, _ = _collide(0.5, fraction=0.05, model="hertz")
-    # The LIGGGHTS Hertz dashpot (Tsuji-type, -2 sqrt(5/6) beta sqrt(S_n m)) gives e close to, not
-    # exactly, the target (Thornton et al. 2013); measured 0.496 here.
+    # The LIGGGHTS Hertz dashpot (Tsuji-type, -2 sqrt(5/6) beta sqrt(S_n m)): the law's restitution is
+    # the set e (scipy, test_dem_restitution_phase.py); 2 % is the tolerance this test always had.
     assert abs(e - 0.5) <= 0.02 * 0.5, e

@@ -222,10 +222,9 @@ def normal_force_step(delta, un, history, m_eff, r_eff, dt, model, kn, damping, 
 
     References
     ----------
-    The recursion is the exact discrete solution of the damped oscillator (e.g. the
-    "exact" second-order difference scheme, Mickens (1994), Nonstandard Finite Difference
-    Models of Differential Equations, ch. 3); the onset and separation corrections are this
-    module's. Thesis Eq. (A.3.104) for the force law.
+    The recursion is the exact difference scheme of the damped linear oscillator (Mickens (1994),
+    Nonstandard Finite Difference Models of Differential Equations, World Scientific); the onset
+    and separation treatments are this module's. Thesis Eq. (A.3.104) for the force law.
     """
     if dt <= 0.0 or history.shape[0] < HISTORY:
         if history.shape[0] >= HISTORY:
