@@ -6,7 +6,7 @@ DEMO_OUT ?= runs/demo
 # `make demo FULL=1` runs the whole case (0.01 m cells, 2 s).
 DEMO_SET := $(if $(FULL),,--set domain.cell_size=0.02 --set time.end=0.4 --set output.interval=0.05)
 
-.PHONY: install setup demo test test-fast bench lint
+.PHONY: install setup demo test test-full test-fast bench lint
 
 install:
 	$(PIP) install --quiet -e '.[test]'
@@ -20,6 +20,11 @@ demo: install
 	$(PYTHON) -m coupler.render $(DEMO_OUT)
 
 test: setup
+	$(PYTHON) -m ruff check coupler tests benchmarks
+	$(PYTHON) -m pytest tests -m "not heavy"
+
+# everything, the heavy validations included (about 15 more minutes on 2 cores)
+test-full: setup
 	$(PYTHON) -m ruff check coupler tests benchmarks
 	$(PYTHON) -m pytest tests
 

@@ -108,6 +108,7 @@ def _held_torque(case, fluid) -> np.ndarray:
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_held_clump_torque_on_openfoam_matches_native(tmp_path):
     _require_external()
     from coupler.foam.participant import FoamParticipant

@@ -175,6 +175,7 @@ backend = "external"
 """
 
 
+@pytest.mark.heavy
 def test_dam_break_front_against_martin_moyce_and_native(tmp_path: Path) -> None:
     """The native dam-break slab (a = 0.05715 m, 40 cells across a, tank 4.25 a x 2.25 a, no-slip
     walls, open top, CFL 0.5, T <= 3.4) on interFoam, judged by the criterion of the native test

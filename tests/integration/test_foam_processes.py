@@ -122,7 +122,12 @@ def _started(out: Path, coupled: bool) -> bool:
     """The coupled run has written its first frame (after every rank's HELLO); OpenFOAM alone
     (one exchange per output interval) has logged its first step."""
     if coupled:
-        return (out / "results.h5").is_file()
+        # the file exists from the writer's open on; the first frame lands a moment later
+        try:
+            with h5py.File(out / "results.h5", "r", libver="latest", swmr=True) as f:
+                return "time" in f and f["time"].shape[0] >= 1
+        except (OSError, KeyError):
+            return False
     log = out / "foam" / "log.interFoam"
     return log.is_file() and "\nTime = " in log.read_text(errors="replace")
 

@@ -108,6 +108,7 @@ SWAP_END = 0.08
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_settling_sphere_on_the_four_pairings(tmp_path):
     """native/native and openfoam/liggghts (the two product paths) to their terminal speed; the two
     swapped-DEM pairings for the first SWAP_END s, frame by frame against the full run on the same fluid."""

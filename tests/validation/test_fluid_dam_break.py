@@ -46,7 +46,7 @@ def test_dam_break_front_matches_martin_moyce(runs: dict) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("cells, cfl", [(40, 0.25), (80, 0.5)])
+@pytest.mark.parametrize("cells, cfl", [(40, 0.25), pytest.param(80, 0.5, marks=pytest.mark.heavy)])
 def test_dam_break_shift_is_independent_of_step_and_grid(runs: dict, cells: int, cfl: float) -> None:
     reference = score(**_front(_run(runs, 40, 0.5)))
     other = score(**_front(_run(runs, cells, cfl)))
