@@ -261,10 +261,9 @@ def _mount_namespace() -> list[str]:
             if probe.returncode == 0:
                 return [unshare, *flags]
     # a developer machine without one skips; under CI=true (root) it is a failure
-    what = "a private mount namespace (unshare --mount, as root or in a user namespace)"
-    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-        pytest.fail(f"{what} is required in CI (CI=true) but missing")
-    pytest.skip(f"{what} not available")
+    from tests.conftest import require
+
+    require(False, "a private mount namespace (unshare --mount, as root or in a user namespace)")
 
 
 def _outside(work: Path, made: tuple[str, ...]) -> dict[str, tuple[int, int, int]]:
