@@ -27,6 +27,7 @@ from typing import Any
 
 from coupler.case import Case
 from coupler.errors import CaseError, CouplerError
+from coupler.native import warmup
 from coupler.preflight import preflight
 from coupler.results import close_open_writers
 from coupler.rundir import MARKER, RunLock, create_run_dir
@@ -85,6 +86,16 @@ def run_case(case: Case, out_dir: str | Path, force: bool = False) -> dict[str, 
     that the engine itself raises before writing anything also removes the folder it got.
     """
     engine = engine_for(case)
+    warm = warmup.start(case)  # the DEM's kernels compile in a second process on a cold cache
+    try:
+        return _run(case, engine, out_dir, force)
+    finally:
+        if warm is not None:
+            warm.stop()
+
+
+def _run(case: Case, engine: Callable[[Case, Path], dict[str, Any]], out_dir: str | Path,
+         force: bool) -> dict[str, Any]:
     try:
         preflight(case, out_dir)
     except CaseError as exc:
