@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import tempfile
@@ -118,7 +119,20 @@ def _warm(case: Any) -> None:
         coupling._write_solid()
 
 
+def _die_with_parent() -> None:
+    """Linux: the kernel kills this process when the run that started it dies (kill -9 included)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() == 1:  # the run died before the line above ran
+        sys.exit(0)
+
+
 def main(argv: list[str] | None = None) -> int:
+    _die_with_parent()
     args = sys.argv[1:] if argv is None else argv
     with open(args[0], "rb") as file:
         case = pickle.load(file)

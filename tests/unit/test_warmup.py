@@ -41,3 +41,39 @@ def test_the_cache_probe_sees_the_step_kernels_index() -> None:
 
     index = step_kernels.advance._cache._cache_file._index_path
     assert warmup.dem_cache_is_cold() == (not os.path.isfile(index))
+
+
+def test_the_warm_up_dies_with_the_run(tmp_path) -> None:
+    """A run killed with SIGKILL (its ``finally`` never runs) takes its warm-up with it: the warm-up
+    here waits forever on a FIFO instead of a case file, and must be gone once its parent is."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    fifo = tmp_path / "case.pickle"
+    os.mkfifo(fifo)
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import subprocess, sys, time\n"
+        f"child = subprocess.Popen([sys.executable, '-m', 'coupler.native.warmup', {str(fifo)!r}], "
+        "start_new_session=True)\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    time.sleep(2.0)  # the warm-up imports, sets its death signal and blocks opening the FIFO
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    for _ in range(100):
+        try:
+            with open(f"/proc/{child}/stat") as stat:
+                if stat.read().split(")")[-1].split()[0] == "Z":  # a zombie until init reaps it: gone
+                    break
+        except FileNotFoundError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(child, signal.SIGKILL)
+        raise AssertionError(f"warm-up {child} still runs 5 s after its run was killed")
