@@ -28,9 +28,6 @@ from coupler.case import loads_case  # noqa: E402
 from coupler.native.dem import Clump, ContactLaw, DemModel  # noqa: E402
 from coupler.native.dem.neighbours_kernels import bitonic_argsort, counting_argsort  # noqa: E402
 
-#: Timed runs per engine and setting; the best is reported (shared machine).
-REPEATS = 3
-
 CASE = """
 name = "bench_pour"
 description = "1000 five-sphere clumps falling into a 1 m x 0.5 m box (benchmark)"
@@ -73,31 +70,99 @@ def bench_case(model: str):
     return loads_case(CASE.format(classes=classes, model=model), source="bench_pour.toml")
 
 
-def native_rate(case, n_steps: int, sort: str = "counting", threads: int | None = None,
-                repeats: int = REPEATS) -> dict[str, float]:
-    """Best of ``repeats`` runs of ``n_steps`` from the same start (the machine is shared: take the least loaded)."""
-    wall = float("inf")
-    for _ in range(repeats):
-        model = DemModel.from_case(case, sort=sort, threads=threads)
-        dt = model.stable_dt()
-        model.step(dt, 10)  # compile / warm up
+#: The pour to rest: CHUNKS timed chunks of CHUNK_STEPS steps each (16,000 steps, 1.4 s: the bed is at rest).
+CHUNKS = 8
+CHUNK_STEPS = 2000
+
+#: Phases of the pour (chunk ranges, fixed in advance from the native contact count of the Hertz pour:
+#: ~0 contacts per sphere in the first two chunks, the bed forming in chunks 3-5, ~3,400 contacts
+#: changing little after).
+PHASES = (("free fall", 0, 2), ("impact", 2, 5), ("settled", 5, 8))
+
+
+def pour_native(case, threads: int, chunks: int = CHUNKS, chunk_steps: int | None = None) -> dict:
+    """Native pour to rest on ``threads`` numba threads: wall time (s) of each chunk, contacts at its end."""
+    chunk_steps = chunk_steps or CHUNK_STEPS
+    model = DemModel.from_case(case, threads=threads)
+    dt = model.stable_dt()
+    model.step(dt, 1)  # compile / warm up (the compiled kernels are cached on disk)
+    wall, contacts = [], []
+    for _ in range(chunks):
         t0 = time.perf_counter()
-        model.step(dt, n_steps)
-        wall = min(wall, time.perf_counter() - t0)
-    return {"sphere_steps_per_s": model.n_spheres * n_steps / wall, "n_spheres": model.n_spheres,
-            "dt_s": dt, "wall_s": wall, "rebuilds": model.rebuilds}
+        model.step(dt, chunk_steps)
+        wall.append(time.perf_counter() - t0)
+        contacts.append(len(model.contacts()[0]))
+    return {"wall": wall, "contacts": contacts, "n_spheres": model.n_spheres, "dt_s": dt,
+            "rebuilds": model.rebuilds}
 
 
-def liggghts_rate(case, n_steps: int, repeats: int = REPEATS) -> dict[str, float] | None:
-    """Best of ``repeats`` LIGGGHTS runs (setup and insertion not timed)."""
+def pour_liggghts(case, ranks: int, chunks: int = CHUNKS, chunk_steps: int | None = None) -> dict | None:
+    """LIGGGHTS pour to rest on ``ranks`` MPI ranks (setup and insertion not timed): wall time (s) per chunk."""
+    chunk_steps = chunk_steps or CHUNK_STEPS
+    import tempfile
+
+    from coupler.liggghts.run import open_session
+
+    lean = case.model_copy(update={"fluid": None,
+                                   "coupling": case.coupling.model_copy(update={"dem_ranks": ranks})})
     try:
-        from coupler.liggghts.run import run_liggghts_steps
-
-        runs = [run_liggghts_steps(case, n_steps) for _ in range(repeats)]
-        return max(runs, key=lambda r: r["sphere_steps_per_s"])
+        with tempfile.TemporaryDirectory(prefix="dem_pour_") as tmp:
+            worker, inp = open_session(lean, tmp, thermo_every=chunk_steps)
+            try:
+                worker.call("advance", 1, steps=1)
+                wall = []
+                for _ in range(chunks):
+                    t0 = time.perf_counter()
+                    worker.call("advance", chunk_steps, steps=chunk_steps)
+                    wall.append(time.perf_counter() - t0)
+            finally:
+                worker.close()
+            return {"wall": wall, "dt_s": inp.dt, "input": inp.text}
     except Exception as exc:  # noqa: BLE001 - report why LIGGGHTS could not run, keep the native numbers
-        print(f"LIGGGHTS not run: {type(exc).__name__}: {exc}")
+        print(f"LIGGGHTS ({ranks} ranks) not run: {type(exc).__name__}: {exc}")
         return None
+
+
+def load() -> str:
+    """The 1-minute load average (the machine is shared)."""
+    return f"{os.getloadavg()[0]:.2f}"
+
+
+def pour_table(model: str, cores: tuple[int, ...], use_liggghts: bool, repeats: int) -> list[float]:
+    """Pour to rest, phase by phase, native on n threads against LIGGGHTS on n ranks; returns the ratios
+    (native speed / LIGGGHTS speed) of the settled phase and of the whole pour for every core count."""
+    case = bench_case(model)
+    worst: list[float] = []
+    for n in cores:
+        best_native: list[float] | None = None
+        best_lig: list[float] | None = None
+        loads = [load()]
+        for _ in range(repeats):
+            nat = pour_native(case, threads=n)
+            best_native = nat["wall"] if best_native is None else list(map(min, best_native, nat["wall"]))
+            loads.append(load())
+            lig = pour_liggghts(case, ranks=n) if use_liggghts else None
+            if lig is not None:
+                best_lig = lig["wall"] if best_lig is None else list(map(min, best_lig, lig["wall"]))
+                if abs(lig["dt_s"] - nat["dt_s"]) > 1e-12 * nat["dt_s"]:
+                    print(f"# warning: steps differ, native {nat['dt_s']:.6g} s, LIGGGHTS {lig['dt_s']:.6g} s")
+            loads.append(load())
+        lig_wall = best_lig if best_lig is not None else [float("nan")] * CHUNKS
+        print(f"\n# {model}: pour to rest, {nat['n_spheres']} spheres, dt {nat['dt_s']:.4g} s, {CHUNKS} x "
+              f"{CHUNK_STEPS} steps; native on {n} numba thread(s) against LIGGGHTS on {n} MPI rank(s); best of "
+              f"{repeats}; load average {' -> '.join(loads)}; native list rebuilds {nat['rebuilds']}")
+        print(f"{'chunk':>5} {'steps':>13} {'contacts':>9} {'native s':>9} {'LIGGGHTS s':>11} {'native/LIGGGHTS':>16}")
+        for c in range(CHUNKS):
+            print(f"{c + 1:>5} {c * CHUNK_STEPS:>6}-{(c + 1) * CHUNK_STEPS:<6} {nat['contacts'][c]:>9} "
+                  f"{best_native[c]:>9.3f} {lig_wall[c]:>11.3f} {lig_wall[c] / best_native[c]:>16.2f}")
+        print(f"{'phase':>12} {'native s':>9} {'LIGGGHTS s':>11} {'native/LIGGGHTS':>16}")
+        for name, lo, hi in (*PHASES, ("whole pour", 0, CHUNKS)):
+            tn = sum(best_native[lo:hi])
+            tl = sum(lig_wall[lo:hi])
+            print(f"{name:>12} {tn:>9.3f} {tl:>11.3f} {tl / tn:>16.2f}")
+            if name in ("settled", "whole pour"):
+                worst.append(tl / tn)
+    return worst
 
 
 def sort_table() -> None:
@@ -153,39 +218,32 @@ def scaling_table(template: Clump, threads: int) -> None:
 
 
 def main() -> None:
+    global CHUNK_STEPS
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--no-liggghts", action="store_true")
+    parser.add_argument("--repeats", type=int, default=1, help="pours per engine and core count (best chunk)")
+    parser.add_argument("--cores", default="1,2", help="core counts to compare (native threads = LIGGGHTS ranks)")
+    parser.add_argument("--hooke", action="store_true", help="also the Hooke pour (not in the RESULT)")
+    parser.add_argument("--tables", action="store_true", help="also the sort and scaling tables")
+    parser.add_argument("--chunk-steps", type=int, default=2000, help="steps per chunk (a quick look)")
     args = parser.parse_args()
-    print(f"# DEM throughput, {os.cpu_count()} cores, numba threads {os.environ.get('NUMBA_NUM_THREADS', 'all')}")
-    print("# sphere-steps per second; native on 1 and on 2 numba threads, LIGGGHTS serial (1 MPI rank)")
-    print(f"{'model':>6} {'spheres':>8} {'dt (s)':>10} {'native 1 thr':>13} {'native 2 thr':>13} "
-          f"{'LIGGGHTS':>10} {'best native/LIGGGHTS':>21}")
-    ratio_hertz = float("nan")
-    for model in ("hertz", "hooke"):
-        case = bench_case(model)
-        one = native_rate(case, args.steps, threads=1)
-        two = native_rate(case, args.steps, threads=2)
-        lig = None if args.no_liggghts else liggghts_rate(case, args.steps)
-        lig_rate = lig["sphere_steps_per_s"] if lig else float("nan")
-        best = max(one["sphere_steps_per_s"], two["sphere_steps_per_s"])
-        ratio = best / lig_rate
-        if model == "hertz":
-            ratio_hertz = ratio
-        print(f"{model:>6} {one['n_spheres']:>8} {one['dt_s']:>10.3g} {one['sphere_steps_per_s']:>13.3g} "
-              f"{two['sphere_steps_per_s']:>13.3g} {lig_rate:>10.3g} {ratio:>21.2f}")
-    case = bench_case("hertz")
-    rates = {s: native_rate(case, max(200, args.steps // 4), sort=s, threads=1, repeats=1)["sphere_steps_per_s"]
-             for s in ("counting", "bitonic")}
-    print(f"\n# neighbour sort inside the pour (1 thread; lists are rebuilt rarely, so the sort hardly shows): "
-          f"counting {rates['counting']:.3g}, bitonic {rates['bitonic']:.3g} sphere-steps/s")
-    sort_table()
-    grain = DemModel.from_case(case).clumps[0]
-    scaling_table(grain, threads=1)
+    CHUNK_STEPS = args.chunk_steps
+    cores = tuple(int(c) for c in args.cores.split(","))
+    print(f"# DEM throughput, {os.cpu_count()} cores, numba threads {os.environ.get('NUMBA_NUM_THREADS', 'all')}, "
+          f"load average {load()}")
+    worst = pour_table("hertz", cores, not args.no_liggghts, args.repeats)
+    if args.hooke:
+        pour_table("hooke", cores, not args.no_liggghts, args.repeats)
+    if args.tables:
+        sort_table()
+        grain = DemModel.from_case(bench_case("hertz")).clumps[0]
+        scaling_table(grain, threads=1)
     import numba
 
-    print(f"\n# numba threading layer: {numba.threading_layer()}; native uses 2 parallel regions per step")
-    print(f"RESULT dem_native_over_liggghts={ratio_hertz:.3f}")
+    print(f"\n# numba threading layer: {numba.threading_layer()}")
+    print("# RESULT: the worst of native/LIGGGHTS (speed ratio) over {settled, whole pour} x cores "
+          f"{list(cores)} (Hertz): {', '.join(f'{r:.3f}' for r in worst)}")
+    print(f"RESULT dem_native_over_liggghts={min(worst):.3f}")
 
 
 if __name__ == "__main__":
