@@ -107,9 +107,17 @@ def pour_liggghts(case, ranks: int, chunks: int = CHUNKS, chunk_steps: int | Non
                                    "coupling": case.coupling.model_copy(update={"dem_ranks": ranks})})
     try:
         with tempfile.TemporaryDirectory(prefix="dem_pour_") as tmp:
-            worker, inp = open_session(lean, tmp, thermo_every=chunk_steps)
+            # no coupling fixes in the timed steps: none in the input on one rank (the views place the
+            # bodies); on several the interface places them, then the fixes go and a `run 1` (with
+            # setup, which rebuilds LIGGGHTS's lists of fixes) follows (coupler.liggghts.writer.COUPLING_FIXES)
+            worker, inp = open_session(lean, tmp, thermo_every=chunk_steps, data_interface=ranks > 1)
             try:
-                worker.call("advance", 1, steps=1)
+                if ranks > 1:
+                    for fix in ("cfdforce", "cfd"):
+                        worker.call("command", f"unfix {fix}")
+                    worker.call("command", "run 1")
+                else:
+                    worker.call("advance", 1, steps=1)
                 wall = []
                 for _ in range(chunks):
                     t0 = time.perf_counter()

@@ -87,6 +87,7 @@ def open_session(
     contacts: bool = False,
     timeout: float | None = None,
     check_overlaps: bool = True,
+    data_interface: bool = True,
 ) -> tuple[LiggghtsWorker, LiggghtsInput]:
     """Write the input into ``work_dir`` and start a worker with the scene's bodies inserted.
 
@@ -108,6 +109,10 @@ def open_session(
     check_overlaps : bool
         Refuse overlaps above 1 % of the smaller radius first (:func:`check_initial_state`);
         off only to re-insert bodies of a running scene.
+    data_interface : bool
+        DEM-only cases: define the coupling fixes for the per-body data interface
+        (:func:`coupler.liggghts.writer.write_input`); off, one rank only, and only the bodies'
+        motion can be read (the views).
 
     Returns
     -------
@@ -120,7 +125,7 @@ def open_session(
     if check_overlaps:
         check_initial_state(case, bodies)
     inp = write_input(case, work, bodies=bodies, dt=dt, mass_properties=mass_properties, thermo_every=thermo_every,
-                      contacts=contacts)
+                      contacts=contacts, data_interface=data_interface)
     b = inp.bodies
     moments = np.array([g.principal_moments for g in b.templates])[b.class_index] if b.count else np.zeros((0, 3))
     worker = LiggghtsWorker(
@@ -229,7 +234,10 @@ def run_liggghts_steps(case: Case, n_steps: int, work_dir: str | Path | None = N
         raise CaseError(f"{case.source_path}: grains: nothing to step")
 
     def measure(folder: Path) -> dict[str, float]:
-        worker, inp = open_session(case.model_copy(update={"fluid": None}), folder, thermo_every=max(1, n_steps))
+        lean = case.model_copy(update={"fluid": None})
+        # no coupling fix on one rank (the views place and read the bodies)
+        worker, inp = open_session(lean, folder, thermo_every=max(1, n_steps),
+                                   data_interface=lean.coupling.dem_ranks > 1)
         try:
             worker.call("advance", 1, steps=1)
             t0 = time.perf_counter()

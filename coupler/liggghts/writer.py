@@ -48,6 +48,7 @@ from coupler.grains import Grain
 from coupler.placement import InitialBodies, fixed_bed_spheres, initial_bodies
 
 __all__ = [
+    "COUPLING_FIXES",
     "TEMPLATE_DIR",
     "LiggghtsInput",
     "PRIME_SEEDS",
@@ -76,6 +77,16 @@ CONTACT_COMPUTES = (
     "compute         contacts all pair/gran/local pos id force contactPoint\n"
     "compute         contacts_sum all reduce sum c_contacts[7]\n"
     "compute         contacts_mean all reduce ave c_contacts[7]"
+)
+
+#: The coupling fixes: the per-body data interface (``data_liggghts_to_of`` / ``data_of_to_liggghts``,
+#: no work per step with ``couple_every 0``) and the fluid load on every sphere (``dragforce``,
+#: ``hdtorque``, added to each atom's force every step: about 12 % of a free-fall step of the
+#: benchmark pour). The interface's calls abort LIGGGHTS 3.8 without the second fix (measured), so
+#: the two come together.
+COUPLING_FIXES = (
+    "fix             cfd all couple/cfd couple_every 0 mpi",
+    "fix             cfdforce all couple/cfd/force",
 )
 
 #: Mass of a fixed bed body in multiples of the heaviest grain.
@@ -306,6 +317,11 @@ def _insertion(
     )
 
 
+def _coupling_fixes(case: Case, data_interface: bool) -> tuple[str, ...]:
+    """The coupling fixes of the input: with a fluid or the data interface, else none."""
+    return COUPLING_FIXES if case.fluid is not None or data_interface else ()
+
+
 def write_input(
     case: Case,
     work_dir: str | Path,
@@ -314,6 +330,7 @@ def write_input(
     thermo_every: int = 1000,
     dt: float | None = None,
     contacts: bool = False,
+    data_interface: bool = True,
 ) -> LiggghtsInput:
     """Write the LIGGGHTS input of a DEM scene into ``work_dir``.
 
@@ -336,6 +353,13 @@ def write_input(
         with positions, ids, force and contact point, and two reductions whose ratio
         is the number of contacts), and let every wall fix store its force on each
         sphere (``store_force yes``) for the sphere-wall contacts.
+    data_interface : bool
+        Only for a DEM-only case (no ``fluid``, which always has them): define the coupling
+        fixes (:data:`COUPLING_FIXES`) so that the driver can read and write every body through
+        the coupling interface: needed on several MPI ranks and for the scalar and per-atom
+        reads of a ``coupler run`` (masses, spheres, wall forces). Off, the input has no
+        coupling fix: one rank places and reads the bodies' motion through the views of
+        :meth:`coupler.liggghts.library.LiggghtsLibrary.body_view` (the DEM benchmark).
 
     Returns
     -------
@@ -458,6 +482,7 @@ def write_input(
         "insertions": "\n".join(insertion_lines),
         "thermo": str(int(thermo_every)),
         "contacts": CONTACT_COMPUTES if contacts else "",
+        "coupling": "\n".join(_coupling_fixes(case, data_interface)),
     }
     template_path = Path(os.environ.get("COUPLER_LIGGGHTS_TEMPLATES", TEMPLATE_DIR)) / "in.clumps"
     try:

@@ -235,3 +235,20 @@ def test_sphere_files_are_named_relative_to_the_work_folder(tmp_path):
     assert str(tmp_path) not in text and "shell" not in text
     assert re.search(r"spheres file class1\.spheres ", text)
     assert (work / "class1.spheres").is_file()
+
+
+def test_coupling_fixes_only_with_a_fluid(tmp_path):
+    """A DEM-only input without the data interface has no couple/cfd line (the fluid load on every
+    sphere costs each step); a coupled input has both fixes, whatever ``data_interface``."""
+    dem_only = loads_case(CASE)
+    coupled = loads_case(CASE + "\n[fluid]\n")
+    assert coupled.fluid is not None and dem_only.fluid is None
+
+    def couple_lines(text: str) -> list[str]:
+        return [line.split()[3] for line in text.splitlines() if line.startswith("fix") and "couple/cfd" in line]
+
+    assert couple_lines(write_input(dem_only, tmp_path / "lean", data_interface=False).text) == []
+    assert couple_lines(write_input(dem_only, tmp_path / "dem").text) == ["couple/cfd", "couple/cfd/force"]
+    assert couple_lines(write_input(coupled, tmp_path / "coupled").text) == ["couple/cfd", "couple/cfd/force"]
+    assert couple_lines(write_input(coupled, tmp_path / "coupled2", data_interface=False).text) == [
+        "couple/cfd", "couple/cfd/force"]
