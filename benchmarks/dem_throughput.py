@@ -115,7 +115,7 @@ def pour_liggghts(case, ranks: int, chunks: int = CHUNKS, chunk_steps: int | Non
                 if ranks > 1:
                     for fix in ("cfdforce", "cfd"):
                         worker.call("command", f"unfix {fix}")
-                    worker.call("command", "run 1")
+                    worker.call("command", "run 1", steps=1)
                 else:
                     worker.call("advance", 1, steps=1)
                 wall = []
