@@ -491,11 +491,15 @@ def sphere_pair_forces(sphere_position, sphere_radius, sphere_body, n_moving,
             rsum = ri + rj
             alive = active[bi] and (bj < 0 or active[bj])
             if d2 >= rsum * rsum or not alive or d2 == 0.0:
-                in_contact[k] = False
-                for c in range(3):
-                    pair_force[k, c] = 0.0
+                # most listed pairs are apart and stay so: write only what is not zero yet (the force
+                # is zero off contact; a history may be non-zero after a list rebuild)
+                if in_contact[k]:
+                    in_contact[k] = False
+                    for c in range(3):
+                        pair_force[k, c] = 0.0
                 for c in range(shear.shape[1]):
-                    shear[k, c] = 0.0
+                    if shear[k, c] != 0.0:
+                        shear[k, c] = 0.0
                 continue
             dist = np.sqrt(d2)
             nx = dx / dist

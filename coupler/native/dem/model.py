@@ -35,6 +35,12 @@ FloatArray = npt.NDArray[np.float64]
 #: Neighbour-list sorts; the default (counting) was the faster one here (see benchmarks/dem_throughput.py).
 SORTS = ("counting", "bitonic")
 
+#: Neighbour cells per largest contact cutoff ``2 r_max + skin`` along each axis (cell lists).
+CELLS_PER_CUTOFF = 3
+
+#: Most neighbour cells per sphere (moving and fixed): a grid finer than this is coarsened.
+CELLS_PER_SPHERE = 8
+
 #: Thread counts stay chosen for this many ``step`` calls before the other count is timed again.
 RETRY_CALLS = 64
 
@@ -262,7 +268,14 @@ class DemModel:
             if self.periodic[a] and self.box_length[a] < 2.0 * cutoff:
                 raise CaseError(f"{source}: domain: periodic length {self.box_length[a]:.4g} m along "
                                 f"{'xyz'[a]} is below twice the contact cutoff {cutoff:.4g} m")
-        self.n_cells = np.maximum(1, np.floor(self.box_length / cutoff)).astype(np.int64)
+        # neighbour cells: a fraction of the largest cutoff (each sphere scans its own reach), at most
+        # CELLS_PER_SPHERE cells per sphere
+        size = cutoff / CELLS_PER_CUTOFF
+        while True:
+            self.n_cells = np.maximum(1, np.floor(self.box_length / size)).astype(np.int64)
+            if np.prod(self.n_cells) <= CELLS_PER_SPHERE * len(self._all_radius) + 64 or np.all(self.n_cells == 1):
+                break
+            size *= 1.25
         self.cell_size = self.box_length / self.n_cells
 
         self._wall_shear = np.zeros((s, len(self.walls.friction), HISTORY))

@@ -159,23 +159,28 @@ def cell_starts(keys, order, n_total_cells):
 
 
 @njit(cache=True)
-def _axis_offsets(n, periodic):  # pragma: no cover - numba
-    """First offset and count of neighbour cells along one axis."""
-    if periodic and n < 3:
+def _axis_offsets(n, reach_cells, periodic):  # pragma: no cover - numba
+    """First offset and count of the neighbour cells along one axis, ``reach_cells`` either side."""
+    if periodic and 2 * reach_cells + 1 >= n:
         return 0, n  # every cell once (wrapped)
-    return -1, 3
+    return -reach_cells, 2 * reach_cells + 1
 
 
 @njit(cache=True, parallel=True)
 def _scan_rows(sphere_position, sphere_radius, sphere_body, n_rows, include, keys, order, start,
                n_cells, box_length, periodic, skin, slots, counts, sorted_xyzr, sorted_body):
     """Partners ``j > i`` of each row ``i`` into ``slots[i, :]`` (as many as fit, unsorted) and their
-    number into ``counts[i]`` (which may exceed the slot capacity: the caller then retries)."""
+    number into ``counts[i]`` (which may exceed the slot capacity: the caller then retries).
+
+    Row ``i`` scans the cells within ``r_i + r_max + skin`` of its own cell along each axis
+    (``r_max`` the largest included radius): with cells smaller than the largest cutoff a small
+    sphere scans fewer candidates than the 27 cells of the largest cutoff would hold."""
     capacity = slots.shape[1]
     total = n_cells[0] * n_cells[1] * n_cells[2]
-    o0, c0 = _axis_offsets(n_cells[0], periodic[0])
-    o1, c1 = _axis_offsets(n_cells[1], periodic[1])
-    o2, c2 = _axis_offsets(n_cells[2], periodic[2])
+    r_max = 0.0
+    for m in range(sorted_xyzr.shape[0]):
+        if include[order[m]] and sorted_xyzr[m, 3] > r_max:
+            r_max = sorted_xyzr[m, 3]
     for i in prange(n_rows):
         count = 0
         if include[i] and keys[i] < total:
@@ -186,6 +191,10 @@ def _scan_rows(sphere_position, sphere_radius, sphere_body, n_rows, include, key
             bi = sphere_body[i]
             ri = sphere_radius[i]
             xi = (sphere_position[i, 0], sphere_position[i, 1], sphere_position[i, 2])
+            reach = ri + r_max + skin
+            o0, c0 = _axis_offsets(n_cells[0], int(np.ceil(reach * n_cells[0] / box_length[0])), periodic[0])
+            o1, c1 = _axis_offsets(n_cells[1], int(np.ceil(reach * n_cells[1] / box_length[1])), periodic[1])
+            o2, c2 = _axis_offsets(n_cells[2], int(np.ceil(reach * n_cells[2] / box_length[2])), periodic[2])
             for dz in range(o2, o2 + c2):
                 z = cz + dz
                 if periodic[2]:
@@ -205,9 +214,12 @@ def _scan_rows(sphere_position, sphere_radius, sphere_body, n_rows, include, key
                         elif x < 0 or x >= n_cells[0]:
                             continue
                         cell = (z * n_cells[1] + y) * n_cells[0] + x
-                        for m in range(start[cell], start[cell + 1]):
+                        # a cell's spheres are in ascending id (stable sort): from the end down to j = i
+                        for m in range(start[cell + 1] - 1, start[cell] - 1, -1):
                             j = order[m]
-                            if j <= i or (bi >= 0 and sorted_body[m] == bi):
+                            if j <= i:
+                                break
+                            if bi >= 0 and sorted_body[m] == bi:
                                 continue
                             d2 = 0.0
                             for a in range(3):

@@ -8,8 +8,12 @@ Order of operations of a step (velocity Verlet, kick-drift-kick):
 3. periodic wrap of the centres of mass; bodies whose centre crossed an outflow or open
    face get ``exit_time`` and are frozen (no motion, no contacts);
 4. sphere centres rebuilt from the poses (A.3.193-A.3.194);
-5. Verlet list rebuilt if a sphere moved more than half the skin (or a body exited),
-   contact histories (tangential and normal step state) carried over;
+5. Verlet list rebuilt once the largest sphere displacements of two bodies since the last
+   build add up to more than the skin (or a body exited): a pair left out of the list was
+   ``r_i + r_j + skin`` apart or more, so it cannot touch before (spheres of one body are
+   never paired; the usual rule, twice the largest displacement, rebuilt a settling bed
+   about twice as often for one rattling grain); contact histories (tangential and normal
+   step state) carried over;
 6. contact forces at the new positions, with the end-of-step velocities predicted from
    the half-step ones and the previous forces (:func:`predict_velocity`); the normal force
    is the step impulse of :func:`~coupler.native.dem.contact_kernels.normal_force_step`
@@ -219,7 +223,8 @@ def advance(n_steps, dt, time,
     Two parallel regions per step (each region costs a thread wake-up and join): the pair
     forces over the spheres, and :func:`update_bodies` over the bodies, which fuses the
     end of one step with the start of the next. Between them a serial check of the
-    displacements decides on a list rebuild.
+    displacements decides on a list rebuild (the two largest body displacements against
+    the skin, module notes step 5).
 
     Returns
     -------
@@ -228,7 +233,6 @@ def advance(n_steps, dt, time,
         pair_torque_arm, in_contact, reverse_start, reverse_pair)`` and the number of rebuilds.
     """
     n_bodies = position.shape[0]
-    half_skin2 = 0.25 * skin * skin
     n_rebuilds = 0
     displacement_sq = np.zeros(n_bodies)
     exited = np.zeros(n_bodies, dtype=np.bool_)
@@ -244,12 +248,18 @@ def advance(n_steps, dt, time,
     for step in range(n_steps):
         any_exit = False
         worst = 0.0
+        second = 0.0
         for b in range(n_bodies):
             if exited[b]:
                 any_exit = True
-            if displacement_sq[b] > worst:
-                worst = displacement_sq[b]
-        if any_exit or worst > half_skin2:
+            d2 = displacement_sq[b]
+            if d2 > second:
+                if d2 > worst:
+                    second = worst
+                    worst = d2
+                else:
+                    second = d2
+        if any_exit or np.sqrt(worst) + np.sqrt(second) > skin:
             row_start, neighbour, shear, reverse_start, reverse_pair = rebuild_lists(
                 sphere_position, sphere_radius, sphere_body, n_moving, active,
                 grid_lower, cell_size, n_cells, box_length, periodic, skin, use_bitonic,
