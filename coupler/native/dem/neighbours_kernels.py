@@ -192,43 +192,55 @@ def _scan_rows(sphere_position, sphere_radius, sphere_body, n_rows, include, key
             ri = sphere_radius[i]
             xi = (sphere_position[i, 0], sphere_position[i, 1], sphere_position[i, 2])
             reach = ri + r_max + skin
-            o0, c0 = _axis_offsets(n_cells[0], int(np.ceil(reach * n_cells[0] / box_length[0])), periodic[0])
             o1, c1 = _axis_offsets(n_cells[1], int(np.ceil(reach * n_cells[1] / box_length[1])), periodic[1])
             o2, c2 = _axis_offsets(n_cells[2], int(np.ceil(reach * n_cells[2] / box_length[2])), periodic[2])
+            px = periodic[0]
+            py = periodic[1]
+            pz = periodic[2]
+            k0 = int(np.ceil(reach * n_cells[0] / box_length[0]))
+            # the cells of one (z, y) row are consecutive in the cell order: one range of the sorted
+            # spheres per row (two where a periodic x wraps)
+            if px and 2 * k0 + 1 >= n_cells[0]:
+                xa0, xb0, xa1, xb1 = 0, n_cells[0] - 1, 0, -1
+            elif px and cx - k0 < 0:
+                xa0, xb0, xa1, xb1 = 0, cx + k0, cx - k0 + n_cells[0], n_cells[0] - 1
+            elif px and cx + k0 >= n_cells[0]:
+                xa0, xb0, xa1, xb1 = cx - k0, n_cells[0] - 1, 0, cx + k0 - n_cells[0]
+            else:
+                xa0, xb0, xa1, xb1 = max(0, cx - k0), min(n_cells[0] - 1, cx + k0), 0, -1
             for dz in range(o2, o2 + c2):
                 z = cz + dz
-                if periodic[2]:
+                if pz:
                     z = z % n_cells[2]
                 elif z < 0 or z >= n_cells[2]:
                     continue
                 for dy in range(o1, o1 + c1):
                     y = cy + dy
-                    if periodic[1]:
+                    if py:
                         y = y % n_cells[1]
                     elif y < 0 or y >= n_cells[1]:
                         continue
-                    for dx in range(o0, o0 + c0):
-                        x = cx + dx
-                        if periodic[0]:
-                            x = x % n_cells[0]
-                        elif x < 0 or x >= n_cells[0]:
+                    base = (z * n_cells[1] + y) * n_cells[0]
+                    for part in range(2):
+                        lo_cell = base + (xa0 if part == 0 else xa1)
+                        hi_cell = base + (xb0 if part == 0 else xb1)
+                        if hi_cell < lo_cell:
                             continue
-                        cell = (z * n_cells[1] + y) * n_cells[0] + x
-                        # a cell's spheres are in ascending id (stable sort): from the end down to j = i
-                        for m in range(start[cell + 1] - 1, start[cell] - 1, -1):
+                        for m in range(start[lo_cell], start[hi_cell + 1]):
                             j = order[m]
-                            if j <= i:
-                                break
-                            if bi >= 0 and sorted_body[m] == bi:
+                            if j <= i or (bi >= 0 and sorted_body[m] == bi):
                                 continue
-                            d2 = 0.0
-                            for a in range(3):
-                                d = sorted_xyzr[m, a] - xi[a]
-                                if periodic[a]:
-                                    d -= box_length[a] * np.floor(d / box_length[a] + 0.5)
-                                d2 += d * d
+                            dx = sorted_xyzr[m, 0] - xi[0]
+                            dy_ = sorted_xyzr[m, 1] - xi[1]
+                            dz_ = sorted_xyzr[m, 2] - xi[2]
+                            if px:
+                                dx -= box_length[0] * np.floor(dx / box_length[0] + 0.5)
+                            if py:
+                                dy_ -= box_length[1] * np.floor(dy_ / box_length[1] + 0.5)
+                            if pz:
+                                dz_ -= box_length[2] * np.floor(dz_ / box_length[2] + 0.5)
                             cut = ri + sorted_xyzr[m, 3] + skin
-                            if d2 < cut * cut:
+                            if dx * dx + dy_ * dy_ + dz_ * dz_ < cut * cut:
                                 if count < capacity:
                                     slots[i, count] = j
                                 count += 1
