@@ -11,9 +11,10 @@ Order of operations of a step (velocity Verlet, kick-drift-kick):
 5. Verlet list rebuilt once the largest sphere displacements of two bodies since the last
    build add up to more than the skin (or a body exited): a pair left out of the list was
    ``r_i + r_j + skin`` apart or more, so it cannot touch before (spheres of one body are
-   never paired; the usual rule, twice the largest displacement, rebuilt a settling bed
-   about twice as often for one rattling grain); contact histories (tangential and normal
-   step state) carried over;
+   never paired; the usual rule is twice the largest displacement: 103 rebuilds against 91
+   over 1500 steps of the settling benchmark pour); the list only ever holds more pairs than
+   touch, so the trajectory does not depend on when it is rebuilt; contact histories
+   (tangential and normal step state) carried over;
 6. contact forces at the new positions, with the end-of-step velocities predicted from
    the half-step ones and the previous forces (:func:`predict_velocity`); the normal force
    is the step impulse of :func:`~coupler.native.dem.contact_kernels.normal_force_step`
