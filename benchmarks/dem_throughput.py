@@ -1,15 +1,20 @@
-"""DEM throughput: native (numba) against LIGGGHTS 3.8 on the same pour, then sorts and scaling.
+"""DEM throughput: native (numba) against LIGGGHTS 3.8 on the same pour to rest, phase by phase.
 
-Run: ``python benchmarks/dem_throughput.py [--steps N] [--no-liggghts]``.
+Run: ``python benchmarks/dem_throughput.py [--cores 1,2] [--repeats N] [--hooke] [--tables] [--no-liggghts]``.
 
 1. The same scene on both engines: 1000 clumps of 5 spheres (five classes, D = 40-120 mm,
    one 5-sphere template per class, the same templates, bodies, walls, contact model and
-   parameters, the same step), ``--steps`` steps after a warm-up; sphere-steps per second
-   of each and the ratio, for Hertz-Mindlin and Hooke.
-2. The cell-list sort: bitonic network, counting sort and numpy argsort, N = 2^10 ... 2^20.
-3. Native cost per step for 1k, 10k and 100k bodies (a lattice of the same clumps).
+   parameters, the same step) poured to rest: 8 chunks of 2000 steps (1.35 s), each timed,
+   with the native contact count at its end; the phases free fall (chunks 1-2), impact
+   (3-5) and settled (6-8) and the whole pour. Like for like: native on n numba threads
+   against LIGGGHTS on n MPI ranks, n = 1 and 2; LIGGGHTS without the coupling fixes
+   (``couple/cfd``, ``couple/cfd/force``), which a DEM-only scene does not need.
+2. ``--tables``: the cell-list sort (bitonic, counting, numpy argsort, N = 2^10 ... 2^20) and
+   the native cost per step for 1k, 10k and 100k bodies.
 
-The last line is ``RESULT dem_native_over_liggghts=<ratio>`` (Hertz, the LIGGGHTS default).
+The machine is shared: every table line states the load average. The last line is
+``RESULT dem_native_over_liggghts=<worst>``: the worst of native speed / LIGGGHTS speed
+(>= 1: native at least as fast) over {settled, whole pour} x {1, 2} cores, Hertz.
 """
 
 from __future__ import annotations
