@@ -52,9 +52,9 @@ def brute_force_pairs(position, radius, body, n_rows, skin, box, periodic):
     return set(zip(i, j, strict=True))
 
 
-def _lists(position, radius, body, n_rows, skin, lower, upper, periodic, bitonic):
+def _lists(position, radius, body, n_rows, skin, lower, upper, periodic, bitonic, cells_per_cutoff=1):
     box = upper - lower
-    cutoff = 2 * radius.max() + skin
+    cutoff = (2 * radius.max() + skin) / cells_per_cutoff
     n_cells = np.maximum(1, np.floor(box / cutoff)).astype(np.int64)
     cell = box / n_cells
     include = np.ones(len(radius), dtype=np.bool_)
@@ -69,13 +69,17 @@ def _lists(position, radius, body, n_rows, skin, lower, upper, periodic, bitonic
     return {(int(i), int(j)) for i, j in zip(rows, neighbour, strict=True)}, row_start, neighbour
 
 
-@pytest.mark.parametrize("periodic", [(False, False, False), (True, False, True)])
-def test_neighbour_lists_agree_with_brute_force(periodic):
+@pytest.mark.parametrize("cells_per_cutoff", [1, 3])
+@pytest.mark.parametrize(("periodic", "length"), [((False, False, False), 1.0), ((True, False, True), 1.0),
+                                                  ((True, False, False), 0.05)])
+def test_neighbour_lists_agree_with_brute_force(periodic, length, cells_per_cutoff):
+    """Cells of the largest cutoff and of a third of it (each sphere scans its own reach, several cells
+    either side, wrapped on periodic axes; a thin periodic x scanned whole)."""
     rng = np.random.default_rng(11)
-    n = 10_000
+    n = 10_000 if length == 1.0 else 1000
     n_fixed = 500
     lower = np.zeros(3)
-    upper = np.array([1.0, 0.6, 0.5])
+    upper = np.array([length, 0.6, 0.5])
     position = rng.uniform(lower, upper, (n, 3))
     position[:50] += rng.uniform(-0.02, 0.02, (50, 3))  # some just outside the grid
     radius = rng.choice([0.004, 0.006, 0.01], n)
@@ -87,9 +91,10 @@ def test_neighbour_lists_agree_with_brute_force(periodic):
     if periodic.any():
         position = lower + np.mod(position - lower, upper - lower) * periodic + position * ~periodic
     expected = brute_force_pairs(position, radius, body, n_rows, skin, upper - lower, periodic)
-    counting, row_start, neighbour = _lists(position, radius, body, n_rows, skin, lower, upper, periodic, False)
-    bitonic, _, _ = _lists(position, radius, body, n_rows, skin, lower, upper, periodic, True)
-    assert len(expected) > 2000
+    counting, row_start, neighbour = _lists(position, radius, body, n_rows, skin, lower, upper, periodic, False,
+                                            cells_per_cutoff)
+    bitonic, _, _ = _lists(position, radius, body, n_rows, skin, lower, upper, periodic, True, cells_per_cutoff)
+    assert len(expected) > (2000 if length == 1.0 else 10)
     assert counting == expected
     assert bitonic == expected
     rev_start, rev_pair = reverse_list(row_start, neighbour, n)
