@@ -407,14 +407,22 @@ class GrainFeed(_Model):
     ``fraction`` (mass basis); ``start``: when the feed begins (s); ``region``: where grains enter
     (default: the first ``2 D_max`` of the flume above the bed, up to the inflow's water level);
     ``velocity``: their entry velocity (default: the inflow's speed along the flow, at rest in a
-    scene without an inflow).
+    scene without an inflow); ``recirculate``: every grain that leaves the box enters again in
+    ``region`` (a recirculating flume; ``rate`` then optional, the fed grains come on top).
     """
 
-    rate: PositiveFloat
+    rate: PositiveFloat | None = None
     classes: tuple[SafeName, ...] | None = None
     start: NonNegativeFloat = 0.0
     region: Box | None = None
     velocity: Vector3 | None = None
+    recirculate: Bool = False
+
+    @model_validator(mode="after")
+    def _rate_or_recirculation(self) -> GrainFeed:
+        if self.rate is None and not self.recirculate:
+            raise ValueError("rate: required (kg/s) unless recirculate = true")
+        return self
 
 
 class GrainsSpec(_Model):
@@ -1089,8 +1097,11 @@ KEY_DOCS: dict[str, str] = {
     "grains.bodies.quaternion": "unit quaternion, scalar first, body-to-world",
     "grains.bodies.omega": "rad/s, world frame",
     "grains.feed": "gravel fed at the inlet (native DEM): { rate = kg/s, classes = [names], start = s, region = "
-    "{lower, upper}, velocity = [m/s] }",
-    "grains.feed.rate": "kg/s of grains entering, shared among the fed classes by their mass fractions",
+    "{lower, upper}, velocity = [m/s], recirculate = false }",
+    "grains.feed.rate": "kg/s of grains entering, shared among the fed classes by their mass fractions (required "
+    "unless recirculate)",
+    "grains.feed.recirculate": "every grain that leaves the box enters again in the feed region (a recirculating "
+    "flume: the grains in the box are conserved)",
     "grains.feed.classes": "names of the fed classes (default: all)",
     "grains.feed.start": "s; time the feed begins",
     "grains.feed.region": "{lower, upper} m; where fed grains enter (default: the first 2 D_max of the box above the "

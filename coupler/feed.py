@@ -16,6 +16,16 @@ random position and orientation inside ``grains.feed.region`` where none of its 
 wall, the fixed bed or an active grain (up to ``PLACEMENT_TRIES`` draws per DEM call); when the
 region is full it waits for the next call (its actual entry time is kept, ``DemModel.entry_time``).
 Only the native DEM feeds (LIGGGHTS is refused by the case check).
+
+**Recirculation** (``grains.feed.recirculate = true``): the flume's sediment return, as in a
+recirculating laboratory flume. A grain that leaves the box (the kernel freezes it where it crossed
+the exit face and dates the exit) enters again, the same body with its class and shape, at the
+start of the next DEM call (:meth:`coupler.native.dem.model.DemModel.recirculate`), in the feed
+region at the feed velocity where it touches nothing, by the same draws as a fed grain
+(:func:`free_entry`); when the region is full it waits, frozen past the exit, for the next call.
+So the number of grains in the box is conserved to the grains waiting for a place. Every exit is
+logged (body, time, position: ``results.h5`` ``/exits``), since a body may now leave many times;
+``/bodies/exit_time`` keeps its first exit.
 """
 
 from __future__ import annotations
@@ -57,7 +67,9 @@ class FeedSchedule:
     seed : int
         Seed of the entry positions and orientations.
     rate : float
-        The set mass rate (kg/s).
+        The set mass rate (kg/s); 0 for a recirculation without a feed.
+    recirculate : bool
+        Grains that leave enter again in the region (see the module docstring).
     """
 
     class_index: npt.NDArray[np.int64]
@@ -67,6 +79,7 @@ class FeedSchedule:
     velocity: FloatArray
     seed: int
     rate: float
+    recirculate: bool = False
 
     @property
     def count(self) -> int:
@@ -135,6 +148,11 @@ def feed_schedule(case: Any, masses: npt.ArrayLike, bounding: npt.ArrayLike) -> 
                 f"{src}: grains.feed.region: {lower.round(4).tolist()}..{upper.round(4).tolist()} m is smaller than "
                 f"a grain of class {names[k]} (bounding diameter {2.0 * bounding[k]:.4g} m)"
             )
+    rate = 0.0 if feed.rate is None else float(feed.rate)
+    velocity = np.array(feed.velocity, float) if feed.velocity is not None else _default_velocity(case)
+    if rate == 0.0:
+        return FeedSchedule(np.zeros(0, np.int64), np.zeros(0), lower, upper, velocity, int(spec.seed), 0.0,
+                            bool(feed.recirculate))
     span = case.time.end - feed.start
     expected = sum(math.floor(span * share[i] * feed.rate / masses[k] + 0.5) for i, k in enumerate(fed))
     if expected > MAX_FED_GRAINS:
@@ -151,8 +169,7 @@ def feed_schedule(case: Any, masses: npt.ArrayLike, bounding: npt.ArrayLike) -> 
     t = np.concatenate(times) if times else np.zeros(0)
     c = np.concatenate(classes) if classes else np.zeros(0, np.int64)
     order = np.lexsort((c, t))
-    velocity = np.array(feed.velocity, float) if feed.velocity is not None else _default_velocity(case)
-    return FeedSchedule(c[order], t[order], lower, upper, velocity, int(spec.seed), float(feed.rate))
+    return FeedSchedule(c[order], t[order], lower, upper, velocity, int(spec.seed), rate, bool(feed.recirculate))
 
 
 def check_feed(case: Any) -> None:

@@ -14,6 +14,9 @@ Layout (documented in the README, checked by the tests)::
     /bodies/fluid_torque       (T, N, 3)   N m, about the centre of mass
     /bodies/contact_force      (T, N, 3)   N, sum over the body's contacts
     /bodies/exit_time          (N,)        s, NaN while inside; a body that left keeps its last state
+                                           (first exit; a recirculated body enters again)
+    /exits/body, /exits/time   (E,)        every exit in order: body id, time (s); only in a run
+    /exits/position            (E, 3)      with a recirculating feed (grains.feed.recirculate), m
     /contacts/frame_offset     (T + 1,)    contacts of frame t are rows offset[t]:offset[t+1]
     /contacts/body_pair        (M, 2)      int, body ids (-1: a wall or a fixed bed sphere)
     /contacts/force            (M, 3)      N, force on the first body of the pair
@@ -174,6 +177,8 @@ class ResultsWriter:
         Fluid snapshot layout (None: no fluid snapshots).
     contacts : bool
         Whether contact pairs are stored per frame.
+    exits : bool
+        Whether every exit is logged in ``/exits`` (a body may leave more than once).
     """
 
     def __init__(
@@ -187,6 +192,7 @@ class ResultsWriter:
         contacts: bool = False,
         attrs: Mapping[str, object] | None = None,
         chunk_frames: int | None = None,
+        exits: bool = False,
     ) -> None:
         self.path = Path(path)
         if self.path.exists():
@@ -229,6 +235,11 @@ class ResultsWriter:
             g.create_dataset("body_pair", shape=(0, 2), maxshape=(None, 2), dtype="i8", chunks=(4096, 2))
             g.create_dataset("force", shape=(0, 3), maxshape=(None, 3), dtype="f8", chunks=(4096, 3))
             g.create_dataset("point", shape=(0, 3), maxshape=(None, 3), dtype="f8", chunks=(4096, 3))
+        if exits:
+            g = f.create_group("exits")
+            g.create_dataset("body", shape=(0,), maxshape=(None,), dtype="i8", chunks=(1024,))
+            g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
+            g.create_dataset("position", shape=(0, 3), maxshape=(None, 3), dtype="f8", chunks=(1024, 3))
         self._fluid = fluid
         if fluid is not None:
             g = f.create_group("fluid")
@@ -285,6 +296,11 @@ class ResultsWriter:
             exit_time = g["exit_time"][...]
             exit_time[exit_time > time] = np.nan
             g["exit_time"][...] = exit_time
+        if "exits" in f:
+            g = f["exits"]
+            keep = int(np.sum(g["time"][...] <= time))
+            for name in ("body", "time", "position"):
+                g[name].resize(keep, axis=0)
         self._contacts = "contacts" in f
         if self._contacts:
             g = f["contacts"]
@@ -399,6 +415,21 @@ class ResultsWriter:
             if np.isnan(current[b]):
                 current[b] = time
         ds[...] = current
+        self._file.flush()
+
+    @_guarded
+    def log_exits(self, bodies: npt.ArrayLike, times: npt.ArrayLike, positions: npt.ArrayLike) -> None:
+        """Bring ``/exits`` up to the engine's whole exit log (bodies (E,), times (E,) s, positions
+        (E, 3) m, in order): the rows past those already written are appended."""
+        g = self._file["exits"]
+        k = int(g["time"].shape[0])
+        times = np.asarray(times, dtype=np.float64)
+        if len(times) <= k:
+            return
+        for name, value in (("body", np.asarray(bodies, dtype=np.int64)), ("time", times),
+                            ("position", np.asarray(positions, dtype=np.float64).reshape(-1, 3))):
+            g[name].resize(len(times), axis=0)
+            g[name][k:] = value[k:]
         self._file.flush()
 
     def close(self) -> None:
@@ -537,6 +568,16 @@ class ResultsReader:
     @property
     def class_names(self) -> list[str]:
         return [str(s) for s in self._file["bodies"].attrs.get("class_names", [])]
+
+    @property
+    def has_exits(self) -> bool:
+        """Whether the run logged every exit (``/exits``: a recirculating feed)."""
+        return "exits" in self._file
+
+    def exits(self) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+        """(body (E,), time (E,) s, position (E, 3) m) of every logged exit, in order."""
+        g = self._file["exits"]
+        return g["body"][...], g["time"][...], g["position"][...]
 
     def contacts(self, frame: int) -> tuple[npt.NDArray, FloatArray, FloatArray]:
         """(body_pair, force, point) of one frame."""

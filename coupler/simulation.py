@@ -277,6 +277,9 @@ class Simulation:
 
         case = self.case
         bodies = fluid = None
+        feed = case.grains.feed if case.grains is not None else None
+        #: a recirculating feed: bodies leave more than once, every exit goes to /exits
+        self._recirculates = bool(self.dem is not None and feed is not None and feed.recirculate)
         if self.dem is not None:
             init = initial_bodies(case)
             bodies = BodiesMeta(init.diameter, init.class_index, init.class_names, init.mass)
@@ -293,6 +296,7 @@ class Simulation:
             bodies=bodies,
             fluid=fluid,
             contacts=bool(case.output.contacts and self.dem is not None),
+            exits=self._recirculates,
             attrs={"fluid_engine": self.fluid.engine if self.fluid else "",
                    "dem_engine": self.dem.engine if self.dem else ""},
         )
@@ -363,6 +367,8 @@ class Simulation:
             for t_exit in np.unique(exit_time[now]):
                 self.writer.mark_exit(np.nonzero(now & (exit_time == t_exit))[0], float(t_exit))
             self._exited |= now
+        if self._recirculates:
+            self.writer.log_exits(*self.dem.read("exit_events"))
 
     # ------------------------------------------------------------------ stepping
     def _step(self, to_output: float) -> float:

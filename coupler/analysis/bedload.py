@@ -4,10 +4,13 @@ Two measuring stations (thesis 6.3, chapter-6 summary: "the number and volume of
 the downstream end per unit time, by size class"):
 
 - the **outlet**: every grain whose ``exit_time`` lies in the window and that left through the
-  downstream face (x at or beyond the box end) counts its volume once;
+  downstream face (x at or beyond the box end) counts its volume once; in a run with a recirculating
+  feed (``grains.feed.recirculate``: a grain that leaves enters again at the inlet) every exit of the
+  run's exit log (``/exits``) counts, so a grain counts once per pass;
 - a **cross-section** x = x_c: each crossing of a grain's centre of mass between two frames counts
   +V downstream and -V upstream (net flux; positions are unwrapped along periodic axes, and in a
-  periodic flume every image x_c + k L of the section counts);
+  periodic flume every image x_c + k L of the section counts; a recirculated grain is a lap on,
+  :meth:`coupler.analysis.run.RunData.recirculated_x`);
 - the **flume mean** (no station): q_s = sum_i V_i u_x,i / (L W), the volume flux of all the grains
   over the bed area, averaged over the frames of the window; the same rate as the section's in
   steady uniform transport, with much less counting noise.
@@ -272,23 +275,36 @@ def bedload_of_run(
     names = run.class_names
     pos = run.body("position")
     exit_time = run.body("exit_time")
-    outlet, counts = outlet_transport(
-        exit_time, pos[-1, :, 0], volume, cls, len(names), outlet_x=float(upper[0]), width=width, bin_edges=edges
-    )
+    exits = run.exits
+    if exits is None:
+        outlet, counts = outlet_transport(
+            exit_time, pos[-1, :, 0], volume, cls, len(names), outlet_x=float(upper[0]), width=width, bin_edges=edges
+        )
+    else:  # every pass of a recirculated grain
+        body, when, where = exits
+        outlet, counts = outlet_transport(
+            when, where[:, 0], volume[body], cls[body], len(names), outlet_x=float(upper[0]), width=width,
+            bin_edges=edges
+        )
+    period = run.x_period if exits is None else float(upper[0] - lower[0])
+    x_all = pos[:, :, 0] if exits is None else run.recirculated_x()
     sx = float(0.5 * (lower[0] + upper[0])) if section_x is None else float(section_x)
     section = section_crossings(
         times[frames],
-        pos[frames][:, :, 0],
+        x_all[frames],
         volume,
         cls,
         len(names),
         section_x=sx,
         width=width,
         bin_edges=edges,
-        period=run.x_period,
+        period=period,
     )
-    exit_time_w = run.body("exit_time")
-    inside = ~(np.isfinite(exit_time_w)[None, :] & (exit_time_w[None, :] <= times[frames][:, None] + 1e-12))
+    if exits is None:
+        inside = ~(np.isfinite(exit_time)[None, :] & (exit_time[None, :] <= times[frames][:, None] + 1e-12))
+    else:  # a recirculated grain is out only while it waits past the exit face
+        x_f = pos[frames][:, :, 0]
+        inside = (x_f >= float(lower[0])) & (x_f <= float(upper[0]))
     u_x = np.where(inside, run.body("velocity")[frames][:, :, 0], 0.0)
     area = float((upper[0] - lower[0]) * width)
     flume = flume_mean_flux(u_x, volume, cls, len(names), area=area).mean(axis=0) if len(frames) else None

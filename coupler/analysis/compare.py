@@ -388,10 +388,15 @@ def _cumulative_outlet(run: RunData) -> tuple[FloatArray, FloatArray]:
     lower, upper = run.domain_bounds
     d = run.body("diameter")
     vol = np.pi * d**3 / 6.0
-    exit_time = run.body("exit_time")
-    out = np.isfinite(exit_time) & (run.body("position")[-1, :, 0] >= upper[0] - 1e-9)
     t = run.time
     width = float(upper[1] - lower[1])
+    if run.exits is not None:  # a recirculating feed: every pass counts
+        body, when, where = run.exits
+        down = where[:, 0] >= upper[0] - 1e-9
+        cum = np.array([np.sum(vol[body[down & (when <= tk + 1e-12)]]) for tk in t]) / width
+        return t, cum
+    exit_time = run.body("exit_time")
+    out = np.isfinite(exit_time) & (run.body("position")[-1, :, 0] >= upper[0] - 1e-9)
     cum = np.array([np.sum(vol[out & (exit_time <= tk + 1e-12)]) for tk in t]) / width
     return t, cum
 

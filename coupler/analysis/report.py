@@ -160,8 +160,7 @@ def _build(run: RunData, window: Window) -> Report:
         lo_b, hi_b = run.domain_bounds
         area = float((hi_b[0] - lo_b[0]) * (hi_b[1] - lo_b[1]))
         fr = run.frames(window)
-        exit_time = run.body("exit_time")
-        inside = ~(np.isfinite(exit_time)[None, :] & (exit_time[None, :] <= run.time[fr][:, None] + 1e-12))
+        inside = run.inside(fr)
         fx = np.where(inside, run.body("fluid_force")[fr][:, :, 0], 0.0).sum(axis=1)
         vol = np.pi * run.body("diameter") ** 3 / 6.0
         buoyancy_x = -run.water[0] * float(run.gravity[0]) * (inside * vol[None, :]).sum(axis=1)
@@ -248,8 +247,7 @@ def _build(run: RunData, window: Window) -> Report:
             "chain_groups": [s[2] for s in series],
         }
         report.numbers["force_chains"] = nums
-        exit_time = run.body("exit_time")
-        alive = ~(np.isfinite(exit_time) & (exit_time <= run.time[best] + 1e-12))
+        alive = run.inside(best)
         period = None if run.x_period is None else (float(lower[0]), run.x_period)
         png = force_chains.render_chains(res, run.body("position")[best], run.body("diameter"), alive, period=period)
         report.figures.setdefault("force_chains", []).append(("3-D render (pyvista)", png))

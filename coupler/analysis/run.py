@@ -184,6 +184,40 @@ class RunData:
         pos = self.body("position") if self.has_bodies else np.zeros((1, 1, 3))
         return pos.min(axis=(0, 1)), pos.max(axis=(0, 1))
 
+    @cached_property
+    def exits(self) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray] | None:
+        """Every exit (body, time s, position m) of a run with a recirculating feed (``/exits``), else None:
+        there each body leaves at most once and ``exit_time`` says when."""
+        return self.reader.exits() if self.reader.has_exits else None
+
+    def inside(self, frames: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """(F, N) for frame indices (F,), or (N,) for one: the body is in the box then (not yet left; in a
+        run with a recirculating feed, whose bodies leave and come back, its centre lies in the box)."""
+        t = self.time[frames]
+        if self.exits is None:
+            et = self.body("exit_time")
+            return ~(np.isfinite(et) & (et <= np.asarray(t)[..., None] + 1e-12))
+        lower, upper = self.domain_bounds
+        pos = self.body("position")[frames]
+        return np.all((pos >= lower - 1e-9) & (pos <= upper + 1e-9), axis=-1)
+
+    def recirculated_x(self) -> FloatArray:
+        """(T, N) centre-of-mass x (m) unwrapped across the recirculation: a body that left through the
+        downstream face and entered again at the inlet is a lap on, x + k L (k: its downstream exits by the
+        frame, less one while it waits frozen past the face), so it crosses a section x_c + k L once per lap."""
+        pos = self.body("position")[:, :, 0]
+        if self.exits is None:
+            return pos
+        lower, upper = self.domain_bounds
+        length = float(upper[0] - lower[0])
+        body, time, where = self.exits
+        down = where[:, 0] >= float(upper[0]) - 1e-9
+        laps = np.zeros(pos.shape)
+        for b, t in zip(body[down], time[down], strict=True):
+            laps[self.time >= t - 1e-12, b] += 1.0
+        laps -= pos > float(upper[0])
+        return pos + length * laps
+
     @property
     def x_period(self) -> float | None:
         """m, the box length when x is periodic (positions are then unwrapped), else None."""

@@ -152,8 +152,7 @@ def grain_spheres(run: RunData, frame: int) -> tuple[FloatArray, FloatArray, npt
     quat = run.body("quaternion")[frame]
     diam = run.body("diameter")
     cls = run.body("class")
-    exit_time = run.body("exit_time")
-    alive = ~(np.isfinite(exit_time) & (exit_time <= run.time[frame] + 1e-12))
+    alive = run.inside(frame)
     templates = None
     if run.case is not None:
         try:

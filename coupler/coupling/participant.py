@@ -29,7 +29,11 @@ name                     direction  where       meaning
 ``mass``                 DEM ->     per body    (kg), ``(N,)``
 ``inertia``              DEM ->     per body    principal moments (kg m2), ``(N, 3)``
 ``contact_force``        DEM ->     per body    sum of the contact forces (N)
-``exit_time``            DEM ->     per body    time it left the domain (s), ``inf`` while inside
+``exit_time``            DEM ->     per body    time it left the domain (s), ``inf`` while inside (the
+                                                first exit of a body that enters again)
+``exit_events``          DEM ->     per exit    ``(bodies (E,) int, times (E,) s, positions (E, 3) m)`` of
+                                                every exit so far, in order (a recirculating feed,
+                                                ``grains.feed.recirculate``, lets a body leave again)
 ``active``               DEM ->     per body    in the box now (bool): entered (a fed grain, ``grains.feed``)
                                                 and not left
 ``sphere_position``      DEM ->     per sphere  sphere centres (m), wrapped into the box, ``(S, 3)``
@@ -109,6 +113,7 @@ QUANTITIES: dict[str, Quantity] = {
         Quantity("inertia", "dem->", "body", "kg m2", "principal moments"),
         Quantity("contact_force", "dem->", "body", "N", "sum of contact forces"),
         Quantity("exit_time", "dem->", "body", "s", "time the body left, inf inside"),
+        Quantity("exit_events", "dem->", "exit", "-, s, m", "(bodies, times, positions) of every exit"),
         Quantity("active", "dem->", "body", "-", "in the box now: entered and not left"),
         Quantity("sphere_position", "dem->", "sphere", "m", "sphere centres, wrapped"),
         Quantity("sphere_radius", "dem->", "sphere", "m", "sphere radii"),
@@ -140,6 +145,7 @@ BODY_READ = (
     "inertia",
     "contact_force",
     "exit_time",
+    "exit_events",
     "active",
     "sphere_position",
     "sphere_radius",

@@ -358,6 +358,10 @@ class LiggghtsParticipant(DemParticipant):
             return self._inertia.copy()
         if name == "exit_time":
             return self._exit_time.copy()
+        if name == "exit_events":  # no feed, no recirculation: each body leaves once
+            left = np.flatnonzero(np.isfinite(self._exit_time))
+            left = left[np.argsort(self._exit_time[left], kind="stable")]
+            return left.astype(np.int64), self._exit_time[left].copy(), self._position[left].copy()
         if name == "active":  # LIGGGHTS runs no feed: every body is in from the start
             return ~np.isfinite(self._exit_time)
         if name == "sphere_radius":

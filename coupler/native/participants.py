@@ -355,6 +355,10 @@ class NativeDem(DemParticipant):
             et = np.array(m.exit_time, dtype=np.float64, copy=True)
             et[~np.isfinite(et)] = np.inf
             return et
+        if name == "exit_events":
+            if not self._contacts:
+                return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
+            return m.exit_events()
         if name == "active":
             if not self._contacts:
                 return np.ones(self.n_bodies, dtype=bool)
@@ -391,6 +395,9 @@ class NativeDem(DemParticipant):
             if m.feed is not None:
                 out.update(fed_grains=int(np.sum(np.isfinite(m.entry_time)) - (m.n_bodies - m.feed.count)),
                            fed_mass_kg=m.fed_mass())
+                if m.feed.recirculate:
+                    out.update(recirculated=int(m.reentries), exits=len(m.exit_events()[0]),
+                               waiting_to_reenter=m.waiting())
         return out
 
     def get_state(self) -> dict[str, Any]:

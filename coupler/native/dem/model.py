@@ -239,6 +239,12 @@ class DemModel:
         self._entry_time = np.where(self._active, 0.0, np.nan)
         self._planned_entry = planned
         self._exit_time = np.full(n, np.nan)
+        # every exit (coupler.feed: a recirculated body leaves many times); _exit_time is the kernel's mark
+        # of a body out now, _first_exit its first exit, _logged: its current exit is in the log
+        self._first_exit = np.full(n, np.nan)
+        self._logged = np.zeros(n, dtype=np.bool_)
+        self._exit_log: list[tuple[int, float, tuple[float, float, float]]] = []
+        self.reentries = 0
         self._external_force = np.zeros((n, 3))
         self._external_torque = np.zeros((n, 3))
         self._body_force = np.zeros((n, 3))
@@ -432,6 +438,8 @@ class DemModel:
             return
         self.check_dt(dt, key="dem step")
         if self.feed is not None:
+            if self.feed.recirculate:
+                self.recirculate(self.time)
             # the kernel runs in segments that end where the next fed grain is due
             while n_steps > 0:
                 self.enter_due(self.time + dt)
@@ -481,7 +489,6 @@ class DemModel:
         The draws are seeded by (seed, body, DEM step), so a resumed run repeats them; a grain that
         finds no free place waits for the next call."""
         from coupler.feed import free_entry
-        from coupler.placement import rotation_matrix
 
         due = np.flatnonzero(np.isnan(self._entry_time) & (self._planned_entry <= now * (1.0 + 1e-12)))
         if not len(due):
@@ -489,7 +496,6 @@ class DemModel:
         feed = self.feed
         s = self.n_spheres
         for b in due:
-            lo, hi = self.body_sphere_start[b], self.body_sphere_start[b + 1]
             live = np.concatenate([self._active[self._all_body[:s]], np.ones(self.n_fixed, dtype=bool)])
             clump = self.clumps[self.class_index[b]]
             bounding = float(np.max(np.linalg.norm(clump.offsets, axis=1) + clump.radii))
@@ -499,21 +505,76 @@ class DemModel:
                                rng)
             if found is None:
                 continue
-            p, q = found
-            self._position[b] = p
-            self._quaternion[b] = q
-            self._velocity[b] = feed.velocity
-            self._omega_body[b] = 0.0
-            self._omega[b] = 0.0
-            self._velocity_predicted[b] = feed.velocity
-            self._omega_predicted[b] = 0.0
-            self._body_force[b] = 0.0
-            self._body_torque[b] = 0.0
-            self._image[b] = 0.0
-            self._all_position[lo:hi] = p + self._sphere_offset[lo:hi] @ rotation_matrix(q).T
-            self._reference[lo:hi] = np.inf  # the Verlet list is rebuilt at the next step, with it
-            self._active[b] = True
-            self._entry_time[b] = now
+            self._place(b, *found, now)
+
+    def _place(self, b: int, p: FloatArray, q: FloatArray, now: float) -> None:
+        """Body ``b`` enters at ``p``, orientation ``q``, with the feed velocity at ``now`` (s)."""
+        from coupler.placement import rotation_matrix
+
+        lo, hi = self.body_sphere_start[b], self.body_sphere_start[b + 1]
+        self._position[b] = p
+        self._quaternion[b] = q
+        self._velocity[b] = self.feed.velocity
+        self._omega_body[b] = 0.0
+        self._omega[b] = 0.0
+        self._velocity_predicted[b] = self.feed.velocity
+        self._omega_predicted[b] = 0.0
+        self._body_force[b] = 0.0
+        self._body_torque[b] = 0.0
+        self._image[b] = 0.0
+        self._all_position[lo:hi] = p + self._sphere_offset[lo:hi] @ rotation_matrix(q).T
+        self._reference[lo:hi] = np.inf  # the Verlet list is rebuilt at the next step, with it
+        self._active[b] = True
+        self._entry_time[b] = now
+
+    def _log_exits(self) -> None:
+        """Append the exits the kernel marked since the last call to the exit log."""
+        new = np.flatnonzero(np.isfinite(self._exit_time) & ~self._logged)
+        for b in new[np.argsort(self._exit_time[new], kind="stable")]:
+            self._exit_log.append((int(b), float(self._exit_time[b]), tuple(float(v) for v in self._position[b])))
+        self._logged[new] = True
+        first = new[np.isnan(self._first_exit[new])]
+        self._first_exit[first] = self._exit_time[first]
+
+    def recirculate(self, now: float) -> int:
+        """Bodies that left the box enter again in the feed region (``grains.feed.recirculate``,
+        :mod:`coupler.feed`): the same body, its class and shape, at the feed velocity where it touches
+        nothing (:func:`coupler.feed.free_entry`, draws seeded by seed, body and DEM step); one that finds
+        no place stays out, frozen past the exit, until the next call. Returns how many entered."""
+        from coupler.feed import free_entry
+
+        self._log_exits()
+        out = np.flatnonzero(np.isfinite(self._exit_time) & ~self._active)
+        entered = 0
+        s = self.n_spheres
+        for b in out[np.argsort(self._exit_time[out], kind="stable")]:
+            live = np.concatenate([self._active[self._all_body[:s]], np.ones(self.n_fixed, dtype=bool)])
+            clump = self.clumps[self.class_index[b]]
+            bounding = float(np.max(np.linalg.norm(clump.offsets, axis=1) + clump.radii))
+            rng = np.random.default_rng([self.feed.seed, int(b), int(self.steps)])
+            found = free_entry(clump.offsets, clump.radii, bounding, self.feed.lower, self.feed.upper,
+                               self._all_position[live], self._all_radius[live], self.walls.point,
+                               self.walls.normal, rng)
+            if found is None:
+                continue
+            self._place(int(b), *found, now)
+            self._exit_time[b] = np.nan
+            self._logged[b] = False
+            entered += 1
+        self.reentries += entered
+        return entered
+
+    def waiting(self) -> int:
+        """Bodies out of the box now (with recirculation: waiting to enter again)."""
+        return int(np.sum(np.isfinite(self._exit_time) & ~self._active))
+
+    def exit_events(self) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+        """Every exit so far, in order: bodies (E,), times (E,) s and positions (E, 3) m where the
+        kernel froze them (past the exit face). Without recirculation each body leaves at most once."""
+        self._log_exits()
+        log = self._exit_log
+        return (np.array([e[0] for e in log], dtype=np.int64), np.array([e[1] for e in log], dtype=np.float64),
+                np.array([e[2] for e in log], dtype=np.float64).reshape(-1, 3))
 
     @property
     def entry_time(self) -> FloatArray:
@@ -608,8 +669,12 @@ class DemModel:
 
     @property
     def exit_time(self) -> FloatArray:
-        """Time (s) a body left through an outflow / open face, NaN while inside."""
-        return self._view(self._exit_time)
+        """Time (s) a body first left through an outflow / open face, NaN before (a recirculated body,
+        ``grains.feed.recirculate``, leaves again: :meth:`exit_events`)."""
+        if self.feed is None or not self.feed.recirculate:
+            return self._view(self._exit_time)
+        self._log_exits()
+        return self._view(self._first_exit)
 
     def contacts(self) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
         """Current contacts: body_pair (C, 2) (-1: wall or fixed sphere), force on the first (C, 3), N,
@@ -658,6 +723,7 @@ class DemModel:
 
     # ------------------------------------------------------------------ checkpoints
     _STATE = ("_position", "_quaternion", "_velocity", "_omega_body", "_omega", "_active", "_exit_time", "_entry_time",
+              "_first_exit", "_logged",
               "_body_force", "_body_torque", "_wall_shear", "_wall_force", "_wall_touch", "_reference", "_image",
               "_external_force", "_external_torque", "_all_position")
 
@@ -667,6 +733,8 @@ class DemModel:
         state["lists"] = [a.copy() for a in self._lists]
         state["time"] = self.time
         state["steps"] = self.steps
+        state["exit_log"] = list(self._exit_log)
+        state["reentries"] = self.reentries
         return state
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -676,3 +744,5 @@ class DemModel:
         self._lists = [a.copy() for a in state["lists"]]
         self.time = float(state["time"])
         self.steps = int(state["steps"])
+        self._exit_log = list(state["exit_log"])
+        self.reentries = int(state["reentries"])
