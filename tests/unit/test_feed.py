@@ -128,3 +128,76 @@ def test_bad_feeds_are_refused_in_one_line(override, needle):
         check_feed(loads_case(BOX, source="feed_box.toml", overrides=[override]))
     message = str(err.value)
     assert "feed_box.toml" in message and needle in message and "\n" not in message
+
+
+RECIRCULATE = ["grains.feed={recirculate=true, velocity=[1.0, 0.0, 0.0]}", "grains.count=8", "domain.gravity=[5.0, 0.0, -8.5]",
+               'grains.initial_velocity=[2.0, 0.0, 0.0]']
+
+
+def _gaps(model, b):
+    """Smallest gap (m) between body b's spheres and every other live sphere (moving and fixed bed)."""
+    s = model.n_spheres
+    body = np.asarray(model.sphere_body)
+    centres = np.concatenate([np.asarray(model.sphere_position), np.asarray(model.fixed_position)])
+    radii = np.concatenate([np.asarray(model.sphere_radius), np.asarray(model.fixed_radius)])
+    owner = np.concatenate([body, np.full(len(radii) - s, -1)])
+    live = np.concatenate([np.asarray(model.active)[body], np.ones(len(radii) - s, dtype=bool)])
+    mine, others = owner == b, live & (owner != b)
+    return float((np.linalg.norm(centres[mine][:, None] - centres[others][None], axis=2)
+                  - radii[mine][:, None] - radii[others][None]).min())
+
+
+def test_recirculated_grains_come_back_without_overlap_and_the_box_keeps_its_count():
+    """grains.feed.recirculate on a tilted DEM box with an outflow: every grain that left is back in the
+    box after the next call's re-entry (the count in the box is conserved), keeps its class and shape, and
+    touches nothing where it enters; every exit is logged."""
+    case = loads_case(BOX, source="feed_box.toml", overrides=RECIRCULATE)
+    model = DemModel.from_case(case)
+    dt = model.case_time_step(case)
+    n = model.n_bodies
+    lower, upper = np.asarray(case.domain.lower), np.asarray(case.domain.upper)
+    classes = np.asarray(model.class_index).copy()
+    exits = 0
+    for _ in range(120):
+        out = np.flatnonzero(~np.asarray(model.active))
+        exits += len(out)
+        assert model.recirculate(model.time) == len(out)
+        assert np.all(np.asarray(model.active)) and model.waiting() == 0
+        pos = np.asarray(model.position)
+        assert np.all((pos >= lower) & (pos <= upper))  # all n bodies in the box
+        for b in out:
+            assert _gaps(model, b) >= 0.0
+            np.testing.assert_allclose(model.velocity[b], model.feed.velocity)
+        model._step(dt, 40)  # the kernel alone: the re-entries are the ones checked above
+    np.testing.assert_array_equal(model.class_index, classes)
+    bodies, times, where = model.exit_events()
+    exits += model.waiting()
+    print(f"{n} bodies, {exits} exits, {model.reentries} re-entries in {model.time:.2f} s")
+    assert len(bodies) == exits > n  # some grain left twice
+    assert np.all(np.diff(times) >= 0.0) and np.all(where[:, 0] > upper[0])
+    assert model.reentries == exits - model.waiting()
+
+
+def test_recirculating_run_logs_every_pass_and_the_bedload_counts_them(tmp_path):
+    """A DEM-only run: results.h5 /exits holds every exit; the outlet bedload counts each pass (not
+    each body once), and the grains in the box plus those waiting past the outlet stay n."""
+    from coupler.analysis import Window, bedload, open_run
+
+    case = loads_case(BOX, source="feed_box.toml", overrides=[*RECIRCULATE, "time.end=0.8"])
+    run_case(case, tmp_path / "run")
+    with open_run(tmp_path / "run") as run:
+        body, when, where = run.exits
+        pos = run.body("position")
+        upper = np.asarray(case.domain.upper)
+        n = run.n_bodies
+        inside = run.inside(np.arange(len(run.time)))
+        waiting = pos[:, :, 0] > upper[0]
+        assert np.all(inside.sum(axis=1) + waiting.sum(axis=1) == n)
+        assert len(body) > n  # some grain left twice
+        load = bedload.bedload_of_run(run, Window(0.0, 0.8))
+        vol = np.pi * run.body("diameter") ** 3 / 6.0
+        expected = vol[body].sum() / (0.8 * (upper[1] - case.domain.lower[1]))
+        assert int(load.outlet_count.sum()) == len(body)
+        assert load.outlet_total == pytest.approx(expected, rel=1e-12)
+        print(f"{len(body)} exits of {n} bodies, outlet q_s {load.outlet_total:.4g} m2/s, "
+              f"mid-section {load.section_total:.4g} m2/s")
