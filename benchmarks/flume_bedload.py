@@ -51,7 +51,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from coupler.analysis import Window, bed_stress, bedload, open_run, surface_size  # noqa: E402
+from coupler.analysis import Window, bed_stress, bedload, froude, open_run, surface_size  # noqa: E402
 from coupler.analysis.report import depth_slope_stress  # noqa: E402
 
 #: The flume of the benchmark (the shipped gravel flume with grains placed at random; the --set keys
@@ -183,17 +183,56 @@ def feed_overrides(args: argparse.Namespace) -> list[str]:
     ]
 
 
+def recirculate_overrides(args: argparse.Namespace) -> list[str]:
+    """``--mode recirculate``: the shipped flume as in ``feed`` mode, with a recirculating feed (every grain that
+    leaves through the outlet enters again at the inlet, ``grains.feed.recirculate``), plus ``--feed`` kg/s if > 0."""
+    feed = "{recirculate=true" + (f", rate={args.feed}" if args.feed > 0 else "") + "}"
+    return [s if not s.startswith("grains.feed=") else f"grains.feed={feed}" for s in feed_overrides(args)]
+
+
+def bed_profile(run: object, snapshot: int) -> froude.FroudeProfile:
+    """Water surface, bed top (solid fraction > 0.3, joined to the floor) and depth per x of one snapshot."""
+    x, _y, z = run.coordinates
+    solid = run.fluid("solid_fraction", snapshot) if "solid_fraction" in run.fluid_fields else None
+    g = run.gravity
+    return froude.froude_profile(x, z, run.fluid("alpha_water", snapshot), run.fluid("velocity", snapshot), solid,
+                                 z_lower=float(run.domain_bounds[0][2]), g_normal=float(-g[2]))
+
+
+def middle(values: np.ndarray) -> np.ndarray:
+    """The middle 80 % of a per-x array (the inlet's entry region and the outlet's drawdown left out)."""
+    n = len(values)
+    return values[int(0.1 * n): max(int(0.1 * n) + 1, int(np.ceil(0.9 * n)))]
+
+
+def steadiness(run: object, t_end: float, length: float, step: float = 0.5) -> list[dict]:
+    """Per ``step`` s: grains in the box, the mean bed top and depth (middle 80 %), the outlet and mid-length
+    q_s over the last ``step`` s."""
+    rows = []
+    for t_b in np.arange(step, t_end + 1e-9, step):
+        k = int(np.argmin(np.abs(run.time - t_b)))
+        snap = int(np.argmin(np.abs(run.fluid_time - t_b)))
+        prof = bed_profile(run, snap)
+        part = bedload.bedload_of_run(run, Window(t_b - step, t_b), section_x=0.5 * length)
+        rows.append({"t": float(run.time[k]), "inside": int(run.inside(k).sum()),
+                     "bed": float(middle(prof.bed).mean()), "depth": float(middle(prof.h).mean()),
+                     "outlet": part.outlet_total, "section": part.section_total})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--mode",
-        choices=("lid", "surface", "inflow", "feed"),
-        default="feed",
+        choices=("lid", "surface", "inflow", "feed", "recirculate"),
+        default="recirculate",
         help="lid: periodic, sloped, free-slip lid; surface: periodic, sloped, free surface; "
         "inflow: the shipped inflow/outflow flume (horizontal, no feed); feed: the shipped flume (settled bed, "
-        "inflow/outflow) sloped, with a gravel feed at the inlet (--feed kg/s)",
+        "inflow/outflow) sloped, with a gravel feed at the inlet (--feed kg/s); recirculate (default): the same with "
+        "every grain that leaves through the outlet entering again at the inlet (plus --feed kg/s if > 0)",
     )
-    p.add_argument("--feed", type=float, default=2.0, help="gravel feed (kg/s, all classes by mass), mode feed")
+    p.add_argument("--feed", type=float, default=None,
+                   help="gravel feed (kg/s, all classes by mass); mode feed (default 2) and recirculate (default 0)")
     p.add_argument("--inflow-depth", type=float, default=0.2, help="inflow depth (m), mode feed")
     p.add_argument("--depth", type=float, default=0.27, help="initial water depth (m), mode surface")
     p.add_argument("--cell", type=float, default=None, help="fluid cell (m; feed 0.02, else 0.03)")
@@ -217,7 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "flume_bedload")
     p.add_argument("--reuse", action="store_true", help="analyse an existing run folder instead of running")
     args = p.parse_args(argv)
-    feed = args.mode == "feed"
+    feed = args.mode in ("feed", "recirculate")
+    if args.feed is None:
+        args.feed = 0.0 if args.mode == "recirculate" else 2.0
     for key, feed_value, other in (("cell", 0.02, 0.03), ("slope", 0.1, 0.07), ("velocity", 4.0, 2.0),
                                    ("time", 3.0, 2.0)):
         if getattr(args, key) is None:
@@ -225,13 +266,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.window_end is None:
         args.window_end = args.time if feed else 1.95
 
-    sets = feed_overrides(args) if args.mode == "feed" else overrides(args)
+    sets = {"feed": feed_overrides, "recirculate": recirculate_overrides}.get(args.mode, overrides)(args)
     wall = None
     if not args.reuse:
         from coupler.case import load_case, loads_case
         from coupler.runner import run_case
 
-        if args.mode == "feed":
+        if feed:
             case = load_case(ROOT / "cases" / "gravel_flume.toml", sets)
             print("case: cases/gravel_flume.toml --set " + " --set ".join(f"'{s}'" for s in sets), flush=True)
         else:
@@ -240,6 +281,11 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         run_case(case, args.out, force=True)
         wall = time.perf_counter() - t0
+    if args.mode == "recirculate":
+        with open_run(args.out) as run:
+            ratio = analyse_recirculating(run, args, wall)
+        print(f"RESULT bedload_over_wong_parker={ratio:.4f}")
+        return 0
     with open_run(args.out) as run:
         wall = wall if wall is not None else float(run.summary.get("wall_time_s", float("nan")))
         t_end = float(run.time[-1])
@@ -321,6 +367,104 @@ def main(argv: list[str] | None = None) -> int:
         print(f"theta={theta:.4f} q*={q_star:.4g} q*_WP={wp:.4g}")
     print(f"RESULT bedload_over_wong_parker={ratio:.4f}")
     return 0
+
+
+def analyse_recirculating(run: object, args: argparse.Namespace, wall: float | None) -> float:
+    """The numbers of a ``--mode recirculate`` run (printed); returns q* (outlet) over Wong & Parker."""
+    wall = wall if wall is not None else float(run.summary.get("wall_time_s", float("nan")))
+    t_end = float(run.time[-1])
+    window = Window(args.spinup, args.window_end)
+    frames = run.frames(window)
+    t0, t1 = window.bounds(run.time)
+    g_vec = run.gravity
+    g = float(np.linalg.norm(g_vec))
+    rho = run.water[0]
+    lower, upper = run.domain_bounds
+    width = float(upper[1] - lower[1])
+    floor = run.floor
+    rows = steadiness(run, t_end, args.length)
+    print("mode recirculate (every grain leaving through the outlet enters again at the inlet)"
+          + (f", plus a feed of {args.feed:g} kg/s" if args.feed > 0 else ""))
+    body, when, _where = run.exits
+    print(f"{run.n_bodies} grains, {len(body)} exits of {len(np.unique(body))} of them in {t_end:.3g} s "
+          f"(last exit {float(when.max()) if len(when) else float('nan'):.3g} s)")
+    print("| t (s) | grains in the box | bed top above the floor (m) | depth over the bed (m) "
+          "| q_s outlet, last 0.5 s (m2/s) | q_s mid-length, last 0.5 s (m2/s) |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['t']:.2f} | {r['inside']} | {r['bed'] - floor:.4f} | {r['depth']:.4f} | {r['outlet']:.4g} "
+              f"| {r['section']:.4g} |")
+    in_window = [r for r in rows if r["t"] > t0 + 1e-9 and r["t"] <= t1 + 1e-9]
+    for key, label in (("inside", "grains in the box"), ("bed", "bed top above the floor")):
+        vals = np.array([r[key] - (floor if key == "bed" else 0.0) for r in in_window])
+        if len(vals):
+            spread = float((vals.max() - vals.min()) / vals.mean())
+            print(f"steadiness over the window {t0:g}-{t1:g} s: {label} {vals.min():.4g}..{vals.max():.4g}, "
+                  f"spread (max - min) / mean = {100 * spread:.1f} % ({'within' if spread <= 0.1 else 'NOT within'} "
+                  f"10 %)")
+    # depth over the moving bed: the water surface minus the bed top, per x, mean over the window's snapshots
+    snaps = run.fluid_snapshots(window)
+    profs = [bed_profile(run, int(k)) for k in snaps]
+    depth = float(np.mean([middle(pr.h).mean() for pr in profs]))
+    bed_top = float(np.mean([middle(pr.bed).mean() for pr in profs]))
+    _tau, info = depth_slope_stress(run, window, bed_top)
+    s_total = info["surface_slope"] + info["bed_slope_from_gravity"]
+    tau_ds = rho * g * depth * s_total
+    stress = bed_stress.bed_stress_of_run(run, window)
+    load = bedload.bedload_of_run(run, window, section_x=0.5 * args.length, tau=tau_ds, tau_source="depth-slope")
+    s = load.density_ratio
+    d_m = load.mean_diameter
+    rho_s = s * rho
+    inside = run.inside(frames)
+    fx = np.where(inside, run.body("fluid_force")[frames][:, :, 0], 0.0).sum(axis=1)
+    tau_grains = float(np.mean(fx)) / (args.length * width)
+    theta = bedload.shields_number(tau_ds, rho_s, rho, g, d_m)
+    theta_61 = bedload.shields_number(stress.mean, rho_s, rho, g, d_m)
+    theta_grains = bedload.shields_number(tau_grains, rho_s, rho, g, d_m)
+    q_out = load.outlet_total
+    q_star = bedload.einstein_number(q_out, s, g, d_m)
+    q_star_sec = bedload.einstein_number(load.section_total, s, g, d_m)
+    q_star_flume = bedload.einstein_number(float(load.flume_rate.sum()), s, g, d_m)
+    wp = float(bedload.wong_parker(theta))
+    print(f"simulated {t_end:.3g} s, wall {wall:.1f} s, cost {wall / t_end:.1f} wall s per simulated s; "
+          f"steps {run.summary.get('steps')}")
+    print(f"window {t0:g}-{t1:.3g} s ({len(frames)} frames, {len(snaps)} fluid snapshots); grid {args.cell} m, "
+          f"flume {args.length} x {width:g} m, slope {args.slope}, inflow {args.velocity} m/s x {args.inflow_depth} m")
+    print(f"D_m {d_m * 1e3:.1f} mm, s {s:.3f}; over the middle 80 % of the flume: bed top {bed_top - floor:.4f} m "
+          f"above the floor, depth over it h {depth:.4f} m ({info['surface_source']}), slope S = bed "
+          f"{info['bed_slope_from_gravity']:.4g} + water-surface fall {info['surface_slope']:.4g} = {s_total:.4g}")
+    print("| class | exits in the window | q_s outlet (m2/s) | share | q*_i = q_s,i / sqrt((s-1) g D_i^3) |")
+    print("|---|---|---|---|---|")
+    d_class = [float(run.body("diameter")[run.body("class") == k][0]) if np.any(run.body("class") == k) else d_m
+               for k in range(len(load.class_names))]
+    for k, name in enumerate(load.class_names):
+        share = load.outlet_rate[k] / q_out if q_out > 0 else float("nan")
+        print(f"| {name} | {int(load.outlet_count[k])} | {load.outlet_rate[k]:.4g} | {share:.3f} | "
+              f"{bedload.einstein_number(float(load.outlet_rate[k]), s, g, d_class[k]):.4g} |")
+    print("| quantity | value |")
+    print("|---|---|")
+    for name, value in (
+        ("tau depth-slope rho g h S over the moving bed (Pa)", tau_ds),
+        ("tau Eq. (6.1), mean (Pa)", stress.mean),
+        ("tau = sum of the grains' fluid force x / bed area (Pa)", tau_grains),
+        ("theta (depth-slope)", theta),
+        ("theta (Eq. (6.1))", theta_61),
+        ("theta (grains' fluid force)", theta_grains),
+        ("q_s outlet, every pass (m2/s)", q_out),
+        ("q_s mid-section count (m2/s)", load.section_total),
+        ("q_s flume mean (m2/s)", float(load.flume_rate.sum())),
+        ("q* (outlet)", q_star),
+        ("q* (mid-section)", q_star_sec),
+        ("q* (flume mean)", q_star_flume),
+        ("q* Wong & Parker at theta (depth-slope)", wp),
+        ("q* Meyer-Peter & Müller at theta (depth-slope)", float(bedload.meyer_peter_muller(theta))),
+        ("q* (outlet) / Wong & Parker at theta (Eq. (6.1))",
+         q_star / float(bedload.wong_parker(theta_61)) if bedload.wong_parker(theta_61) > 0 else float("nan")),
+        ("q* (outlet) / Wong & Parker at theta (grains' force)", q_star / float(bedload.wong_parker(theta_grains))),
+    ):
+        print(f"| {name} | {value:.4g} |")
+    print(f"theta={theta:.4f} q*={q_star:.4g} q*_WP={wp:.4g}")
+    return q_star / wp if wp > 0 else float("inf")
 
 
 def lower_x(run: object) -> float:

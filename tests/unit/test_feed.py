@@ -130,8 +130,8 @@ def test_bad_feeds_are_refused_in_one_line(override, needle):
     assert "feed_box.toml" in message and needle in message and "\n" not in message
 
 
-RECIRCULATE = ["grains.feed={recirculate=true, velocity=[1.0, 0.0, 0.0]}", "grains.count=8", "domain.gravity=[5.0, 0.0, -8.5]",
-               'grains.initial_velocity=[2.0, 0.0, 0.0]']
+RECIRCULATE = ["grains.feed={recirculate=true, velocity=[1.0, 0.0, 0.0]}", "grains.count=8",
+               "domain.gravity=[5.0, 0.0, -8.5]", "grains.initial_velocity=[2.0, 0.0, 0.0]"]
 
 
 def _gaps(model, b):
