@@ -141,6 +141,7 @@ def render_frame(run_dir: str | Path, png: str | Path | None = None, frame: int 
         vel = r.bodies("velocity")[k] if r.has_bodies else np.zeros((0, 3))
         cls = r.bodies("class") if r.has_bodies else np.zeros(0, np.int64)
         exit_time = r.bodies("exit_time") if r.has_bodies else np.zeros(0)
+        recirculated = r.has_exits
         surface = None
         if "alpha_water" in r.fluid_fields:
             fluid_t = r.fluid_time
@@ -150,6 +151,8 @@ def render_frame(run_dir: str | Path, png: str | Path | None = None, frame: int 
             surface = (x, y, z, alpha)
     templates = grain_templates(case)
     inside = ~(np.isfinite(exit_time) & (exit_time <= t))
+    if recirculated:  # grains.feed.recirculate: a grain that left comes back, in the box is where it is
+        inside = np.all((pos >= np.asarray(case.domain.lower)) & (pos <= np.asarray(case.domain.upper)), axis=1)
     inside &= pos[:, 0] >= case.domain.lower[0]  # fed grains wait upstream of the box (grains.feed)
     centres, radii, speed = [], [], []
     for b in np.flatnonzero(inside):
