@@ -1,6 +1,15 @@
 """Steady bedload of the native gravel flume against Wong & Parker (2006).
 
-Default layout (``--mode feed``, session 4): the shipped flume, ``cases/gravel_flume.toml`` (its settled
+Default layout (``--mode recirculate``, session 5): the shipped flume as in ``feed`` below (0.02 m cells,
+slope 0.1, inflow 4 m/s x 0.2 m) with a **recirculating feed** (``grains.feed = { recirculate = true }``):
+every grain that leaves through the outlet enters again at the inlet, as in a recirculating laboratory
+flume, so the grains in the box are conserved and the bed can reach a steady state at the flow's own
+transport capacity. Printed per 0.5 s: the grains in the box, the bed top (the froude helper's: solid
+fraction > 0.3 joined to the floor, y-mean, middle 80 % of the flume), the depth over it and the outlet and
+mid-length q_s; then theta from rho g h S with h over that bed top, from Eq. (6.1) and from the grains'
+summed fluid force; q* per class and in total from every exit in the window (``/exits``).
+
+Older layout (``--mode feed``, session 4): the shipped flume, ``cases/gravel_flume.toml`` (its settled
 bed, wall-function side walls), at 0.02 m cells, slope 0.1, inflow 4 m/s x 0.2 m and a gravel feed of
 ``--feed`` kg/s (all classes by mass) at the inlet, 3 s; window 1-3 s. Measured: the bed washes out
 (232 of 241 bodies leave), the transport is set by the supply (README, "Bedload benchmark").
