@@ -100,11 +100,13 @@ def front_error(results: Path) -> tuple[float, int]:
 
 
 def foam_log_work(log: Path) -> dict:
-    """interFoam's pressure work from its log: p_rgh solves, GAMG iterations, last final residual, ExecutionTime."""
+    """interFoam's time steps and pressure work from its log: steps (its ``Time =`` lines), p_rgh solves,
+    GAMG iterations, last final residual, ExecutionTime."""
     text = log.read_text(errors="replace")
+    steps = len(re.findall(r"^Time = ", text, re.MULTILINE))
     solves = re.findall(r"Solving for p_rgh, Initial residual = \S+, Final residual = (\S+), No Iterations (\d+)", text)
     times = re.findall(r"ExecutionTime = ([0-9.eE+-]+) s", text)
-    return {"pressure_solves": len(solves), "pressure_iterations": sum(int(n) for _, n in solves),
+    return {"steps": steps, "pressure_solves": len(solves), "pressure_iterations": sum(int(n) for _, n in solves),
             "pressure_residual_last": float(solves[-1][0].rstrip(",")) if solves else float("nan"),
             "execution_time": float(times[-1]) if times else float("nan")}
 
@@ -130,7 +132,10 @@ def run(backend: str, n: int, width: int, end_T: float, ranks: int, root: Path) 
         work = {"pressure_solves": 2 * steps, "pressure_iterations": 2 * steps * summary["pressure_iterations_mean"],
                 "pressure_residual_last": summary["pressure_residual_max"]}
     else:
+        # the loop's own count is its exchanges with OpenFOAM (a fluid-only OpenFOAM run advances to the
+        # next output time per exchange, at its own adaptive step): interFoam's steps come from its log
         work = foam_log_work(out / "foam" / "log.interFoam")
+        steps = work.pop("steps")
         loop = work["execution_time"]
     error, points = front_error(out / "results.h5")
     return {"cells": cells, "steps": steps, "wall": wall, "loop": loop, "rate": cells * steps / wall,
