@@ -6,7 +6,7 @@ DEMO_OUT ?= runs/demo
 # `make demo FULL=1` runs the whole case (0.01 m cells, 2 s).
 DEMO_SET := $(if $(FULL),,--set domain.cell_size=0.02 --set time.end=0.4 --set output.interval=0.05)
 
-.PHONY: install setup demo test test-serial test-fast bench lint
+.PHONY: install setup demo test test-full test-fast bench lint
 
 install:
 	$(PIP) install --quiet -e '.[test]'
@@ -19,13 +19,13 @@ demo: install
 	$(PYTHON) -m coupler run cases/gravel_flume.toml --out $(DEMO_OUT) --force $(DEMO_SET)
 	$(PYTHON) -m coupler.render $(DEMO_OUT)
 
-# the whole suite on two pytest-xdist workers (one per core), a file per worker at a time, the files that
-# hold the longest tests first (tests/conftest.py); `make test-serial` runs it on one process
+# the whole suite less the four heavy validations (marker `heavy`: about 15 more minutes on 2 cores)
 test: setup
 	$(PYTHON) -m ruff check coupler tests benchmarks
-	$(PYTHON) -m pytest tests -n 2 --dist loadfile --no-loadscope-reorder
+	$(PYTHON) -m pytest tests -m "not heavy"
 
-test-serial: setup
+# everything, the heavy validations included
+test-full: setup
 	$(PYTHON) -m ruff check coupler tests benchmarks
 	$(PYTHON) -m pytest tests
 

@@ -38,24 +38,3 @@ def require_liggghts() -> None:
 def cases_dir() -> Path:
     return CASES
 
-
-def _file_rank(item: pytest.Item) -> int:
-    """0 for the heavy validations, 1 for slow or external-code tests, 2 for the rest."""
-    if item.get_closest_marker("heavy") is not None:
-        return 0
-    if any(item.get_closest_marker(name) is not None for name in ("slow", "openfoam", "liggghts")):
-        return 1
-    return 2
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Put the files that hold the longest tests first, keeping the order inside each file.
-
-    ``make test`` runs the suite on two pytest-xdist workers with ``--dist loadfile
-    --no-loadscope-reorder``: each worker takes the next file in this order when it runs dry, so the
-    minutes-long files start first and the two workers finish close together.
-    """
-    rank: dict[str, int] = {}
-    for item in items:
-        rank[item.nodeid.split("::")[0]] = min(rank.get(item.nodeid.split("::")[0], 2), _file_rank(item))
-    items.sort(key=lambda item: rank[item.nodeid.split("::")[0]])
